@@ -4,6 +4,7 @@ synth:                      # the digital twin
   seed: 1                   # same seed -> byte-identical output
   dam: case1                # case1 (13 m high, 75 m crest) | case2 (21.12 m, 108 m)
   profile: tiny             # tiny | small | full
+  image_width: null         # RGB width, px; null: the profile's (800, 1600, 4056)
   epochs: 1
   site:                     # where the dam lies and the true WGS-84 <-> local relation
     lat_deg: 29.6

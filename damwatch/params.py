@@ -291,6 +291,11 @@ class SynthParams(_Section):
     profile
         ``tiny`` (a dozen or two ~800×600 images, for tests), ``small`` or ``full``
         (hundreds of images at camera resolution).
+    image_width
+        Width of the RGB images, pixels; ``None`` keeps the profile's (tiny 800, small 1600,
+        full 4056). The flight plan stays the profile's: ``full`` at 1600 px flies the
+        hundreds of images at a twelfth of the pixels, for machines that cannot render or
+        reconstruct 12 Mpx images.
     epochs
         Number of inspection epochs of the same dam.
     site, sensors, gcps, people, seepage, pairs
@@ -301,6 +306,7 @@ class SynthParams(_Section):
     seed: int = 1
     dam: Literal["case1", "case2"] = "case1"
     profile: Literal["tiny", "small", "full"] = "tiny"
+    image_width: int | None = Field(None, ge=320, le=8192)
     epochs: int = Field(1, ge=1, le=20)
     site: SiteParams = SiteParams()
     sensors: SensorParams = SensorParams()

@@ -381,6 +381,10 @@ def synth(
     profile: Annotated[
         str | None, typer.Option("--profile", help="tiny, small or full (synth.profile).")
     ] = None,
+    image_width: Annotated[
+        int | None,
+        typer.Option("--image-width", help="RGB width, px, of the profile's flight (synth.image_width)."),
+    ] = None,
     epochs: Annotated[int | None, typer.Option("--epochs", help="Number of epochs (synth.epochs).")] = None,
     seed: Annotated[int | None, typer.Option("--seed", help="Overrides synth.seed.")] = None,
     images: Annotated[int, typer.Option("--images", help="detector mode: number of images.")] = 200,
@@ -389,7 +393,8 @@ def synth(
     params_file: ParamsOpt = None,
 ) -> None:
     """Make synthetic inputs with known truth (the digital twin)."""
-    sp = _with_options(_params(params_file).synth, dam=dam, profile=profile, epochs=epochs, seed=seed)
+    options = {"dam": dam, "profile": profile, "image_width": image_width, "epochs": epochs, "seed": seed}
+    sp = _with_options(_params(params_file).synth, **options)
     log = None if quiet else typer.echo
     if mode == "twin":
         from damwatch.synth.twin import write_twin

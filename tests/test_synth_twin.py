@@ -284,3 +284,20 @@ def test_seepage_truth_is_on_the_downstream_face(twin: Path) -> None:
                 & (np.abs(ring[:, 0]) < g.crest_length_m / 2)
             )
             assert not inside_dam.any()
+
+
+def test_image_width_keeps_the_profiles_flight_plan() -> None:
+    base = build_world(SynthParams(profile="small"))
+    narrow = build_world(SynthParams(profile="small", image_width=800))
+    assert base.profile.rgb_camera().width == PROFILES["small"].image_width == 1600
+    cam = narrow.profile.rgb_camera()
+    assert cam.width == 800 and cam.fx == pytest.approx(base.profile.rgb_camera().fx / 2, rel=1e-3)
+    # the same shots from the same places: only the pixels change
+    a, b = plan_epoch(base, 0).captures, plan_epoch(narrow, 0).captures
+    assert [c.center_m for c in a] == [c.center_m for c in b] and len(a) == 48
+    assert narrow.profile.thermal_width == base.profile.thermal_width
+
+
+def test_image_width_out_of_range_is_refused() -> None:
+    with pytest.raises(ValueError, match="image_width"):
+        SynthParams(profile="full", image_width=100)

@@ -29,7 +29,7 @@ import csv
 import json
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from datetime import date, datetime, timedelta
 from pathlib import Path
 from typing import Any
@@ -138,6 +138,8 @@ class TwinWorld:
 def build_world(params: SynthParams) -> TwinWorld:
     """Build the scene, the truth and the surveyed GCPs of a twin."""
     profile = PROFILES[params.profile]
+    if params.image_width is not None:
+        profile = replace(profile, image_width=params.image_width)
     geometry = DamGeometry.preset(params.dam)
     scene = build_scene(geometry, seeded_rng(params.seed, _SCENE))
     truth = site_transform(params.site)
