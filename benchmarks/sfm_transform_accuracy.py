@@ -11,7 +11,11 @@ kept as check points), builds the UAV-coordinate-based control pairs, and fits:
 
 Each is scored at ≥ 1000 random points over the flight volume (the camera centres' plan
 extent, from the crest to the highest flight) with exact WGS-84 ↔ local coordinates from
-the truth, overall and by height above the crest (the paper's Fig. 5). Writes JSON.
+the truth, overall and by height above the crest (the paper's Fig. 5). The same
+reconstruction registered about the vertical only is the level prior's ablation; the fits
+on the true camera centres over ``--draws`` draws of the twin's GNSS noise say what a
+perfect registration would reach with this many pairs, and how often the quadratic
+anomaly beats the single offset. Writes JSON.
 
     python benchmarks/sfm_transform_accuracy.py --twin D --out benchmarks/results/sfm_transform_accuracy.json
 """
@@ -33,11 +37,12 @@ from _common import centre_errors, machine, true_centres, write_result
 from numpy.typing import NDArray
 
 from damwatch.ingest.cameras import read_cameras
-from damwatch.params import Params, TransformParams, load_params
+from damwatch.params import Params, SensorParams, SynthParams, TransformParams, load_params
 from damwatch.projection import Projection
 from damwatch.sfm.gcps import detect_in_folder, read_gcp_table
 from damwatch.sfm.georef import Georeference, georeference, sfm_inputs
 from damwatch.sfm.reconstruct import load_model, reconstruct
+from damwatch.synth.sensors import survey_gcps
 from damwatch.transform import fit_transform
 from damwatch.transform.io import read_transform
 from damwatch.transform.pairs import ControlPairs
@@ -176,6 +181,60 @@ def fit_suite(
     }
 
 
+def gnss_draws(
+    true_c: dict[str, FloatArray],
+    truth: Any,
+    sensors: SensorParams,
+    local: FloatArray,
+    geodetic: tuple[FloatArray, FloatArray, FloatArray],
+    draws: int,
+) -> dict[str, Any]:
+    """The fits on the true camera centres over many draws of the twin's own GNSS noise.
+
+    One benchmark run is one draw of the RTK noise, and the anomaly's quadratic is
+    variance-limited at a few dozen pairs: this says what the fits reach on average with
+    a perfect registration, and how often the quadratic beats the single offset.
+    """
+    exact_local = {"total_station_horizontal_m": 0.0, "total_station_vertical_m": 0.0}
+    sensors = sensors.model_copy(update=exact_local)  # the true centres stay exact
+    names = list(true_c)
+    centres = np.array([true_c[n] for n in names])
+    models = {
+        "four_param_h2": TransformParams(height_order=2, leave_one_out=False),
+        "four_param_h1": TransformParams(height_order=1, leave_one_out=False),
+        "fixed_anomaly": TransformParams(model="fixed_anomaly", leave_one_out=False),
+    }
+    planar: dict[str, list[float]] = {m: [] for m in models}
+    vertical: dict[str, list[float]] = {m: [] for m in models}
+    for k in range(draws):
+        _, geo = survey_gcps(centres, truth, sensors, np.random.default_rng(1000 + k))
+        pairs = ControlPairs.from_arrays(names, geo[:, 0], geo[:, 1], geo[:, 2], centres)
+        for m, tp in models.items():
+            err = fit_transform(pairs, truth.projection, tp).transform.forward(*geodetic) - local
+            planar[m].append(float(np.sqrt((err[:, 0] ** 2 + err[:, 1] ** 2).mean())))
+            vertical[m].append(float(np.sqrt((err[:, 2] ** 2).mean())))
+    v2, v0 = np.array(vertical["four_param_h2"]), np.array(vertical["fixed_anomaly"])
+    return {
+        "draws": draws,
+        "pairs": len(names),
+        "gnss_sigma_m": {
+            "horizontal": sensors.gnss_horizontal_m,
+            "vertical": sensors.gnss_vertical_m,
+            "ppm": sensors.gnss_ppm,
+            "base_distance_m": sensors.rtk_base_distance_m,
+        },
+        "fits": {
+            m: {
+                "mean_rmse_planar_m": float(np.mean(planar[m])),
+                "mean_rmse_vertical_m": float(np.mean(vertical[m])),
+                "sd_rmse_vertical_m": float(np.std(vertical[m])),
+            }
+            for m in models
+        },
+        "share_h2_beats_fixed_anomaly_vertical": float((v2 < v0).mean()),
+    }
+
+
 def camera_errors(g: Georeference, truth: dict[str, FloatArray]) -> dict[str, Any]:
     """Registered camera centres against the truth, metres."""
     names, centres = g.model.centres_m()
@@ -191,6 +250,7 @@ def main() -> None:
     ap.add_argument("--out", type=Path, required=True)
     ap.add_argument("--work", type=Path, default=None, help="keep (and reuse) the reconstruction here")
     ap.add_argument("--fig", type=Path, default=None, help="Fig. 5 SVG (default: beside --out)")
+    ap.add_argument("--draws", type=int, default=50, help="GNSS noise draws on the true camera centres")
     args = ap.parse_args()
     params: Params = load_params(args.params)
     twin = args.twin
@@ -275,6 +335,10 @@ def main() -> None:
             "fits": {k: {m: v[m] for m in ("rmse_planar_m", "rmse_vertical_m")} for k, v in fits0.items()},
         }
         print("about the vertical only:", ablation["camera_centre_error_m"], ablation["fits"])
+    with (twin / "truth" / "synth.json").open() as fh:
+        sensors = SynthParams.model_validate(json.load(fh)["params"]).sensors
+    draws = gnss_draws(true_c, truth, sensors, local, (lat, lon, h), args.draws)
+    print("true cameras over GNSS draws:", draws["fits"], draws["share_h2_beats_fixed_anomaly_vertical"])
     write_fig5(results, args.fig or args.out.with_name("fig5_error_by_height.svg"))
     uav = results["uav_four_param_h2"]
     doc = {
@@ -295,6 +359,7 @@ def main() -> None:
         "gcp_unusable": geo.registration.unusable,
         "camera_centre_error_m": cam_err,
         "registration_ablation": ablation,
+        "true_cameras_gnss_draws": draws,
         "check_points": n,
         "flight_volume_m": {
             "x": [float(c[:, 0].min()), float(c[:, 0].max())],
