@@ -35,7 +35,7 @@ from damwatch.params import SfmParams
 from damwatch.projection import Projection
 from damwatch.sfm.reconstruct import ImageInput, read_report, reconstruct
 
-STEPS = ("screening", "extraction", "matching", "mapping", "alignment", "prior_ba", "export")
+STEPS = ("screening", "extraction", "matching", "mapping", "alignment", "prior_ba", "final_ba", "export")
 
 
 def ensure_twin(data: Path, profile: str, seed: int) -> Path:

@@ -420,7 +420,8 @@ class SfmParams(_Section):
         Smallest prior σ (horizontal, vertical), metres: the RTK σ says nothing of the
         antenna-to-camera timing and lever arm, and a zero σ would freeze the camera.
     refine_focal, refine_principal_point, refine_distortion
-        What bundle adjustment may change in the cameras.
+        What bundle adjustment may change in the cameras. The distortion is held at the
+        intrinsics guess while mapping and refined in the final adjustment.
     num_threads
         Threads for extraction and matching (mapping and the adjustments run on one
         thread: COLMAP's multi-threaded mapper is not repeatable run to run).

@@ -14,7 +14,7 @@ import cv2
 import numpy as np
 import pytest
 
-from damwatch.camera import Pose, project
+from damwatch.camera import Intrinsics, Pose, project
 from damwatch.ingest import read_dji_metadata
 from damwatch.params import SensorParams, SynthParams
 from damwatch.synth.flight import PROFILES
@@ -237,18 +237,32 @@ def test_yolo_labels_match_the_boxes(twin: Path) -> None:
 
 
 def test_pycolmap_registers_the_tiny_flight(twin: Path, tmp_path: Path) -> None:
-    """Proof that the texture carries SfM: pycolmap (through damwatch's sfm stage) registers the flight."""
+    """Proof that the texture carries SfM: pycolmap (through damwatch's sfm stage) registers the flight.
+
+    Without priors and from a guess without distortion: the final adjustment finds the lens's.
+    """
     from damwatch.camera import h20t_wide
     from damwatch.params import SfmParams
-    from damwatch.sfm.reconstruct import ImageInput, reconstruct
+    from damwatch.sfm.reconstruct import ImageInput, read_report, reconstruct
 
     images = sorted((twin / "epochs" / "2024-05-06" / "rgb").glob("*.JPG"))
-    camera = h20t_wide().scaled(800)
+    guess = h20t_wide(distortion=(0.0, 0.0, 0.0, 0.0)).scaled(800)
     params = SfmParams(use_pose_priors=False, max_num_features=3000)
-    model = reconstruct([ImageInput(p, camera) for p in images], tmp_path / "sfm", params)
+    model = reconstruct([ImageInput(p, guess) for p in images], tmp_path / "sfm", params)
     assert len(model.views) >= 0.9 * len(images)
     errors = [v.reprojection_error_px for v in model.views.values()]
     assert float(np.mean(errors)) < 1.0
+    assert model.frame == "arbitrary" and "final_ba" in read_report(tmp_path / "sfm")["timings_s"]
+
+    def shift_px(cam: Intrinsics, xy: np.ndarray) -> np.ndarray:  # the distortion's displacement
+        return cam.to_pixels(xy) - (xy * [cam.fx, cam.fy] + [cam.cx, cam.cy])
+
+    true = h20t_wide().scaled(800)
+    corners = true.from_pixels([[20.0, 20.0], [780.0, 20.0], [20.0, 580.0], [780.0, 580.0]])
+    found = next(iter(model.views.values())).camera
+    expected = np.linalg.norm(shift_px(true, corners), axis=1)
+    miss = np.linalg.norm(shift_px(found, corners) - shift_px(true, corners), axis=1)
+    assert expected.min() > 2.0 and miss.max() < 0.5 * expected.min(), (expected, miss)
 
 
 def test_epochs_evolve(exact: tuple) -> None:  # type: ignore[type-arg]

@@ -21,13 +21,20 @@ Steps
    (pycolmap 4.2.1 can weight priors inside the mapper, ``use_prior_position``, but its
    first prior-weighted adjustments of a few nadir images traded focal length against
    height: on the twin's tiny flight the first model ended at f = 2684 px instead of
-   566 px with 7 of 25 images, and the mapper had to start over.)
+   566 px with 7 of 25 images, and the mapper had to start over.) The lens distortion is
+   held at the guess while mapping and refined in the final adjustment (step 7): on the
+   twin's full flight plan (178 images) every model the mapper started died at about
+   40 images, all its frames dropped at once by a global adjustment that had refined the
+   shared camera's distortion, and none of the 178 registered; with the distortion held,
+   all 178 did.
 6. **Alignment** (with ``use_pose_priors``): a robust similarity (LO-RANSAC,
    ``pycolmap.estimate_sim3d_robust``; inliers within the 95 % radius of a prior, or ten
    times that for a bent free block) from the registered camera centres to their priors.
 7. **Prior adjustment**: one global bundle adjustment with a covariance-weighted position
    prior per image under a Cauchy loss (COLMAP's pose-prior adjuster), so that the
-   block takes the priors' scale and shape and a bad fix cannot bend it.
+   block takes the priors' scale and shape and a bad fix cannot bend it. Without priors,
+   one plain global bundle adjustment instead (``final_ba``), so that the distortion is
+   refined all the same.
 8. **Export**: the COLMAP model to ``workdir/sparse/0`` (binary), ``workdir/database.db``,
    the sidecar ``workdir/sfm_model.json`` (frame, offset, unregistered images) that
    :func:`load_model` needs, and ``workdir/sfm_report.json`` (counts, per-step timings,
@@ -266,6 +273,10 @@ def reconstruct(
         _prior_adjustment(rec, database, run)
         _prior_residuals(rec, good, run, "centres_vs_priors")
         run.timings_s["prior_ba"] = time.perf_counter() - t
+    elif params.refine_distortion:
+        t = time.perf_counter()
+        _final_adjustment(rec, run)
+        run.timings_s["final_ba"] = time.perf_counter() - t
 
     registered = {rec.image(i).name for i in rec.reg_image_ids()}
     _explain_unregistered(good, ids, registered, others, run)
@@ -606,7 +617,8 @@ def _map(
     options.random_seed = p.random_seed
     options.ba_refine_focal_length = p.refine_focal
     options.ba_refine_principal_point = p.refine_principal_point
-    options.ba_refine_extra_params = p.refine_distortion
+    # The distortion waits for the final adjustment (module docstring, step 5).
+    options.ba_refine_extra_params = False
     # Free mapping: priors inside COLMAP's incremental BA let the first few nadir images
     # collapse focal length against height (seen on the twin: f 566 → 2684 px, a dead
     # 7-image model); the priors enter afterwards, in _align and _prior_adjustment.
@@ -707,6 +719,25 @@ def _prior_residuals(rec: pycolmap.Reconstruction, good: Sequence[ImageInput], r
     )
 
 
+def _adjustment_options(params: SfmParams) -> pycolmap.BundleAdjustmentOptions:
+    """What the final adjustment may change in the cameras, on one thread (as in _map)."""
+    options = pycolmap.BundleAdjustmentOptions()
+    options.refine_focal_length = params.refine_focal
+    options.refine_principal_point = params.refine_principal_point
+    options.refine_extra_params = params.refine_distortion
+    options.print_summary = False
+    options.ceres.solver_options.num_threads = 1
+    return options
+
+
+def _final_adjustment(rec: pycolmap.Reconstruction, run: _Run) -> None:
+    """One plain global bundle adjustment, for a model without priors: refines the distortion."""
+    pycolmap.set_random_seed(run.params.random_seed)
+    pycolmap.bundle_adjustment(rec, _adjustment_options(run.params))
+    rec.update_point_3d_errors()
+    run.log("sfm: final bundle adjustment (no position priors)")
+
+
 def _prior_adjustment(rec: pycolmap.Reconstruction, database: Path, run: _Run) -> None:
     """One global bundle adjustment with a covariance-weighted position prior per image.
 
@@ -718,12 +749,7 @@ def _prior_adjustment(rec: pycolmap.Reconstruction, database: Path, run: _Run) -
     p = run.params
     with pycolmap.Database.open(database) as db:
         priors = [q for q in db.read_all_pose_priors() if rec.exists_image(q.corr_data_id.id)]
-    options = pycolmap.BundleAdjustmentOptions()
-    options.refine_focal_length = p.refine_focal
-    options.refine_principal_point = p.refine_principal_point
-    options.refine_extra_params = p.refine_distortion
-    options.print_summary = False
-    options.ceres.solver_options.num_threads = 1  # deterministic, as in _map
+    options = _adjustment_options(p)
     config = pycolmap.BundleAdjustmentConfig()
     for image_id in sorted(rec.reg_image_ids()):
         config.add_image(image_id)
