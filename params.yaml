@@ -65,7 +65,7 @@ sfm:                        # pycolmap, CPU
   prior_std_floor_m: [0.005, 0.008]    # … but never tighter than this
   refine_focal: true
   refine_principal_point: false
-  refine_distortion: true
+  refine_distortion: true   # in the final adjustment (held at the guess while mapping)
   num_threads: 2
   random_seed: 0
   min_registered_fraction: 0.5
