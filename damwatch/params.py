@@ -294,7 +294,7 @@ class SynthParams(_Section):
     image_width
         Width of the RGB images, pixels; ``None`` keeps the profile's (tiny 800, small 1600,
         full 4056). The flight plan stays the profile's: ``full`` at 1600 px flies the
-        hundreds of images at a twelfth of the pixels, for machines that cannot render or
+        hundreds of images at a sixth of the pixels, for machines that cannot render or
         reconstruct 12 Mpx images.
     epochs
         Number of inspection epochs of the same dam.
