@@ -23,10 +23,10 @@ Steps
    height: on the twin's tiny flight the first model ended at f = 2684 px instead of
    566 px with 7 of 25 images, and the mapper had to start over.) The lens distortion is
    held at the guess while mapping and refined in the final adjustment (step 7): on the
-   twin's full flight plan (178 images) every model the mapper started died at about
-   40 images, all its frames dropped at once by a global adjustment that had refined the
-   shared camera's distortion, and none of the 178 registered; with the distortion held,
-   all 178 did.
+   twin's full flight plan (178 images) the mapper started eight models in 20 minutes
+   and discarded at least five, each when a global adjustment that had refined the
+   shared camera's distortion dropped all its frames at once (one at 40 images); the one
+   it kept had 5 images. With the distortion held, all 178 registered in 5 minutes.
 6. **Alignment** (with ``use_pose_priors``): a robust similarity (LO-RANSAC,
    ``pycolmap.estimate_sim3d_robust``; inliers within the 95 % radius of a prior, or ten
    times that for a bent free block) from the registered camera centres to their priors.
@@ -732,7 +732,6 @@ def _adjustment_options(params: SfmParams) -> pycolmap.BundleAdjustmentOptions:
 
 def _final_adjustment(rec: pycolmap.Reconstruction, run: _Run) -> None:
     """One plain global bundle adjustment, for a model without priors: refines the distortion."""
-    pycolmap.set_random_seed(run.params.random_seed)
     pycolmap.bundle_adjustment(rec, _adjustment_options(run.params))
     rec.update_point_3d_errors()
     run.log("sfm: final bundle adjustment (no position priors)")
