@@ -558,3 +558,78 @@ def test_reads_files_that_cannot_be_memory_mapped(tmp_path: Path, monkeypatch: p
 
     monkeypatch.setattr(mmap, "mmap", refuse)
     assert read_dji_metadata(path) == expected
+
+
+# --------------------------------------------------------------------------- GPS quality tags
+PLAIN = ImageMetadata(
+    lat_deg=29.6001234,
+    lon_deg=106.5004321,
+    abs_alt_m=412.5,
+    gps_status="Normal",
+    exif_gps_status="A",
+    gps_measure_mode="3",
+    gps_dop=1.6,
+    gps_h_error_m=2.345,
+)
+
+
+def test_gps_quality_tags_round_trip_through_exif() -> None:
+    data = dji_jpeg_bytes(_image(), PLAIN)
+    got = read_dji_metadata_bytes(data)
+    assert (got.gps_status, got.exif_gps_status, got.gps_measure_mode) == ("Normal", "A", "3")
+    assert (got.gps_dop, got.gps_h_error_m) == (1.6, 2.345)
+    assert got.rtk_flag is None and got.rtk_std_lon_m is None
+    assert b'drone-dji:GpsStatus="Normal"' in data and b"RtkFlag" not in data
+    stripped = read_dji_metadata_bytes(_strip_xmp(data))  # the EXIF tags need no XMP
+    assert (stripped.gps_dop, stripped.gps_h_error_m, stripped.gps_status) == (1.6, 2.345, None)
+
+
+def test_gps_quality_tags_are_left_out_unless_given() -> None:
+    data = dji_jpeg_bytes(_image(), META)
+    got = read_dji_metadata_bytes(data)
+    assert (got.gps_dop, got.gps_h_error_m, got.exif_gps_status, got.gps_measure_mode) == (None,) * 4
+    assert got.gps_status == "RTK"  # the writer's GpsStatus for an image with an RtkFlag
+    # DJI's own XMP GpsStatus is read as written
+    assert read_dji_metadata_bytes(_xmp_jpeg(REAL_LAYOUT_XMP)).gps_status == "RTK"
+
+
+def test_malformed_gps_quality_tags_cost_nothing_but_themselves() -> None:
+    data = dji_jpeg_bytes(_image(), PLAIN)
+    # GPSDOP 0/0 ("unknown", as some writers put it) and a GPSStatus EXIF does not define
+    dop = struct.pack("<II", 1600, 1000)
+    assert data.count(dop) == 1
+    status = b"\x09\x00\x02\x00\x02\x00\x00\x00A\x00"
+    assert data.count(status) == 1
+    bad = data.replace(dop, struct.pack("<II", 0, 0)).replace(status, status[:-2] + b"X\x00")
+    got = read_dji_metadata_bytes(bad)
+    assert got.gps_dop is None and got.exif_gps_status is None
+    assert got.gps_h_error_m == 2.345 and got.lat_deg == PLAIN.lat_deg
+
+
+@pytest.mark.parametrize(
+    ("change", "match"),
+    [
+        ({"gps_dop": -1.0}, "gps_dop"),
+        ({"gps_h_error_m": math.inf}, "gps_h_error_m"),
+        ({"exif_gps_status": "X"}, "exif_gps_status"),
+        ({"gps_measure_mode": "4"}, "gps_measure_mode"),
+        ({"gps_status": "RTK\u00e9"}, "gps_status"),
+    ],
+)
+def test_writer_rejects_bad_gps_quality_tags(change: dict[str, Any], match: str) -> None:
+    with pytest.raises(ValueError, match=match):
+        dji_jpeg_bytes(_image(), dataclasses.replace(PLAIN, **change))
+
+
+@needs_exiftool
+def test_exiftool_reads_the_gps_quality_tags(tmp_path: Path) -> None:
+    assert EXIFTOOL is not None
+    path = write_dji_jpeg(tmp_path / "DJI_0003_W.JPG", _image(), PLAIN)
+    tags = _exiftool_json(path)
+    assert tags["EXIF:GPSStatus"] == "A" and tags["EXIF:GPSMeasureMode"] == 3
+    assert float(tags["EXIF:GPSDOP"]) == 1.6 and float(tags["EXIF:GPSHPositioningError"]) == 2.345
+    assert tags["XMP:GpsStatus"] == "Normal" and "XMP:RtkFlag" not in tags
+    out = subprocess.run(
+        [EXIFTOOL, "-validate", "-warning", "-a", str(path)], capture_output=True, text=True, check=True
+    )
+    assert ": OK" in out.stdout, out.stdout

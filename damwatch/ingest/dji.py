@@ -7,13 +7,17 @@ A DJI M300 RTK + H20T JPEG carries its pose twice:
   whose attributes are signed decimal strings, as ``drone-dji:GpsLatitude="+29.600123450"``,
   ``drone-dji:GpsLongtitude`` (sic; DJI misspells it, some firmware writes
   ``GpsLongitude``), ``AbsoluteAltitude``, ``RelativeAltitude``, ``Gimbal{Roll,Yaw,Pitch}Degree``,
-  ``Flight{Roll,Yaw,Pitch}Degree``, ``RtkFlag``, ``RtkStd{Lon,Lat,Hgt}``, ``ImageSource`` and,
+  ``Flight{Roll,Yaw,Pitch}Degree``, ``GpsStatus`` (``RTK`` or ``Normal``), ``RtkFlag``,
+  ``RtkStd{Lon,Lat,Hgt}``, ``ImageSource`` and,
   where the laser rangefinder fired, ``LRFStatus``, ``LRFTargetDistance``,
   ``LRFTargetLat``, ``LRFTargetLon``, ``LRFTargetAbsAlt``. Some writers put the values in
   child elements instead of attributes; both are read.
 * **EXIF** (an APP1 segment starting ``Exif\\0\\0``): IFD0 ``Make``/``Model``, the Exif
   IFD's ``DateTimeOriginal`` and the GPS IFD's latitude/longitude as degree, minute,
-  second rationals with N/S/E/W references and ``GPSAltitude`` with its reference.
+  second rationals with N/S/E/W references and ``GPSAltitude`` with its reference; and,
+  where a writer gives them, the GPS quality tags ``GPSStatus`` (A/V), ``GPSMeasureMode``
+  (2/3), ``GPSDOP`` and ``GPSHPositioningError`` (Exif 2.31). DJI cameras without RTK write
+  none of these; the position's σ is then a default (see :func:`damwatch.sfm.georef.prior_sigma`).
 
 XMP values win (full precision); the EXIF GPS block is the fallback for files whose XMP
 was stripped (by editing tools, for instance).
@@ -165,6 +169,18 @@ class ImageMetadata:
         EXIF ``DateTimeOriginal``, naive: DJI writes the controller's local time.
     image_source : str
         DJI ``ImageSource``: ``"WideCamera"``, ``"ZoomCamera"`` or ``"InfraredCamera"``.
+    gps_status : str
+        DJI ``GpsStatus``: ``"RTK"`` when the RTK module positioned the image, else
+        ``"Normal"`` (the aircraft's own GNSS).
+    exif_gps_status : str
+        EXIF ``GPSStatus``: ``"A"`` (measurement active) or ``"V"`` (void: no valid fix).
+    gps_measure_mode : str
+        EXIF ``GPSMeasureMode``: ``"2"`` (2-D fix) or ``"3"`` (3-D fix).
+    gps_dop : float
+        EXIF ``GPSDOP``, dimensionless: HDOP for a 2-D fix, PDOP for a 3-D one (Exif 2.3).
+    gps_h_error_m : float
+        EXIF ``GPSHPositioningError``, horizontal positioning error, metres (Exif 2.31
+        does not say which statistic).
     """
 
     lat_deg: float | None = None
@@ -191,6 +207,11 @@ class ImageMetadata:
     make: str | None = None
     datetime_original: datetime | None = None
     image_source: str | None = None
+    gps_status: str | None = None
+    exif_gps_status: str | None = None
+    gps_measure_mode: str | None = None
+    gps_dop: float | None = None
+    gps_h_error_m: float | None = None
 
     @property
     def rtk_fixed(self) -> bool:
@@ -502,6 +523,10 @@ class _Exif:
     lon_dms: tuple[float, ...] | None = None
     alt_ref: int | None = None
     alt: float | None = None
+    gps_status: str | None = None
+    measure_mode: str | None = None
+    dop: float | None = None
+    h_error: float | None = None
 
 
 _TYPE_SIZES = {1: 1, 2: 1, 3: 2, 4: 4, 5: 8, 6: 1, 7: 1, 8: 2, 9: 4, 10: 8, 11: 4, 12: 8}
@@ -523,6 +548,8 @@ def _parse_exif(tiff: bytes, path: Path) -> _Exif:
     gps = _read_ifd(tiff, _pointer(ifd0, 0x8825, bo, path), bo, path, "GPS IFD") if 0x8825 in ifd0 else {}
     alt = _rationals(gps, 0x0006, bo, path, "GPSAltitude", 1)
     alt_ref = _exif_int(gps, 0x0005, bo, path, "GPSAltitudeRef")
+    dop = _advisory_rational(gps, 0x000B, bo, path, "GPSDOP")
+    h_error = _advisory_rational(gps, 0x001F, bo, path, "GPSHPositioningError")
     return _Exif(
         make=_ascii(ifd0, 0x010F, path, "Make"),
         model=_ascii(ifd0, 0x0110, path, "Model"),
@@ -533,6 +560,10 @@ def _parse_exif(tiff: bytes, path: Path) -> _Exif:
         lon_dms=_rationals(gps, 0x0004, bo, path, "GPSLongitude", 3),
         alt_ref=alt_ref,
         alt=alt[0] if alt else None,
+        gps_status=_ascii(gps, 0x0009, path, "GPSStatus"),
+        measure_mode=_ascii(gps, 0x000A, path, "GPSMeasureMode"),
+        dop=dop,
+        h_error=h_error,
     )
 
 
@@ -610,6 +641,16 @@ def _rationals(
             )
         out.append(num / den)
     return tuple(out)
+
+
+def _advisory_rational(ifd: Mapping[int, _Entry], tag: int, bo: str, path: Path, name: str) -> float | None:
+    """A quality tag (one rational): ``None`` where absent or malformed (0/0 is a common
+    "unknown"), so that a bad advisory tag never costs the image its position."""
+    try:
+        values = _rationals(ifd, tag, bo, path, name, 1)
+    except ImageMetadataError:
+        return None
+    return values[0] if values and math.isfinite(values[0]) else None
 
 
 def _dms_to_deg(
@@ -694,7 +735,19 @@ def _combine(exif: _Exif, xmp: Mapping[str, str], layout: JpegLayout, path: Path
         make=exif.make,
         datetime_original=_exif_datetime(exif.datetime_original, path),
         image_source=xmp.get("ImageSource") or None,
+        gps_status=xmp.get("GpsStatus") or None,
+        exif_gps_status=_one_of(exif.gps_status, ("A", "V")),
+        gps_measure_mode=_one_of(exif.measure_mode, ("2", "3")),
+        gps_dop=exif.dop,
+        gps_h_error_m=exif.h_error,
     )
+
+
+def _one_of(text: str | None, allowed: tuple[str, ...]) -> str | None:
+    # An advisory quality tag with a value the Exif standard does not define says nothing;
+    # it is dropped rather than costing the image.
+    value = None if text is None else text.strip().upper()
+    return value if value in allowed else None
 
 
 def _exif_datetime(text: str | None, path: Path) -> datetime | None:

@@ -6,10 +6,12 @@ OpenCV build) and puts in front of the image data, where a DJI camera puts them:
 1. an EXIF APP1: little-endian TIFF with IFD0 (``Make`` "DJI", ``Model`` "ZH20T",
    orientation, resolution, ``DateTime``), the Exif IFD (``ExifVersion`` 0230,
    ``DateTimeOriginal``/``DateTimeDigitized``, the tags exiftool's ``-validate`` requires
-   of a JPEG, colour space, pixel dimensions) and the GPS
-   IFD (``GPSVersionID`` 2.2.0.0, latitude/longitude as degrees/1, minutes/1,
+   of a JPEG, colour space, pixel dimensions) and the GPS IFD (``GPSVersionID`` 2.2.0.0,
+   or 2.3.0.0 with ``GPSHPositioningError``; latitude/longitude as degrees/1, minutes/1,
    seconds/:data:`GPS_SECONDS_DENOMINATOR` with N/S/E/W references, ``GPSAltitudeRef`` and
-   ``GPSAltitude`` in millimetres/1000);
+   ``GPSAltitude`` in millimetres/1000; and, only where the metadata give them, the quality
+   tags ``GPSStatus``, ``GPSMeasureMode``, ``GPSDOP`` (/1000) and ``GPSHPositioningError``
+   (millimetres/1000), which DJI itself does not write);
 2. an XMP APP1: one ``rdf:Description rdf:about="DJI Meta Data"`` carrying the namespaces
    DJI declares (tiff, exif, xmp, xmpMM, dc, crs, drone-dji) and the ``drone-dji`` tags as
    attributes, values printed as DJI prints them (:data:`XMP_FORMAT`), GpsLongtitude
@@ -60,7 +62,8 @@ A microsecond of arc is 3 × 10⁻⁵ m on the ground, so rounding loses at most
 stays below 6 × 10⁷, well inside an unsigned 32-bit integer.
 """
 
-_ALTITUDE_DENOMINATOR = 1000  # EXIF GPSAltitude in millimetres
+_ALTITUDE_DENOMINATOR = 1000  # EXIF GPSAltitude (and GPSHPositioningError) in millimetres
+_DOP_DENOMINATOR = 1000
 
 XMP_FORMAT: Mapping[str, tuple[int, bool]] = {
     "GpsLatitude": (9, True),
@@ -155,7 +158,8 @@ def dji_jpeg_bytes(image: ImageInput, meta: ImageMetadata, *, quality: int = DEF
         field is left out of the file. ``make`` and ``camera_model`` default to "DJI" and
         "ZH20T". ``width``/``height``, where given, must match the image. The LRF tags are
         written, with ``LRFStatus="Normal"``, only where ``lrf_distance_m`` is set (the
-        laser fired).
+        laser fired). ``GpsStatus`` is ``gps_status`` where given, else ``"RTK"`` with an
+        ``rtk_flag`` and ``"Normal"`` without.
     quality
         OpenCV JPEG quality, 1–100; ignored for JPEG bytes.
 
@@ -239,7 +243,15 @@ def _check_meta(meta: ImageMetadata) -> tuple[float, float]:
             raise ValueError(f"{extra} given without lrf_distance_m; the laser target needs its range")
     elif meta.lrf_distance_m <= 0:
         raise ValueError(f"meta.lrf_distance_m is {meta.lrf_distance_m}; a laser range must be positive")
-    for name in ("make", "camera_model", "image_source"):
+    for name in ("gps_dop", "gps_h_error_m"):
+        value = getattr(meta, name)
+        if value is not None and not (math.isfinite(value) and value >= 0):
+            raise ValueError(f"meta.{name} is {value}; give a finite, non-negative number or None")
+    if meta.exif_gps_status not in (None, "A", "V"):
+        raise ValueError(f"meta.exif_gps_status is {meta.exif_gps_status!r}; EXIF allows 'A' or 'V'")
+    if meta.gps_measure_mode not in (None, "2", "3"):
+        raise ValueError(f"meta.gps_measure_mode is {meta.gps_measure_mode!r}; EXIF allows '2' or '3'")
+    for name in ("make", "camera_model", "image_source", "gps_status"):
         text = getattr(meta, name)
         if text is not None and not (text.isascii() and text.isprintable() and text.strip()):
             raise ValueError(f"meta.{name} is {text!r}; EXIF text must be printable ASCII")
@@ -347,7 +359,8 @@ def _exif_tiff(meta: ImageMetadata, lat_deg: float, lon_deg: float, width: int, 
     if when:
         exif_ifd += [_entry(0x9003, _ascii(when)), _entry(0x9004, _ascii(when))]
     gps = [
-        (0x0000, _BYTE, 4, bytes([2, 2, 0, 0])),
+        # GPSHPositioningError came with GPS version 2.3 (Exif 2.31); without it, DJI's 2.2
+        (0x0000, _BYTE, 4, bytes([2, 3 if meta.gps_h_error_m is not None else 2, 0, 0])),
         _entry(0x0001, _ascii("N" if lat_deg >= 0 else "S")),
         _rationals(0x0002, _dms(lat_deg)),
         _entry(0x0003, _ascii("E" if lon_deg >= 0 else "W")),
@@ -358,6 +371,15 @@ def _exif_tiff(meta: ImageMetadata, lat_deg: float, lon_deg: float, width: int, 
             (0x0005, _BYTE, 1, bytes([1 if meta.abs_alt_m < 0 else 0])),  # 1: below sea level
             _rationals(0x0006, [(round(abs(meta.abs_alt_m) * _ALTITUDE_DENOMINATOR), _ALTITUDE_DENOMINATOR)]),
         ]
+    if meta.exif_gps_status is not None:
+        gps.append(_entry(0x0009, _ascii(meta.exif_gps_status)))
+    if meta.gps_measure_mode is not None:
+        gps.append(_entry(0x000A, _ascii(meta.gps_measure_mode)))
+    if meta.gps_dop is not None:
+        gps.append(_rationals(0x000B, [(round(meta.gps_dop * _DOP_DENOMINATOR), _DOP_DENOMINATOR)]))
+    if meta.gps_h_error_m is not None:
+        error = round(meta.gps_h_error_m * _ALTITUDE_DENOMINATOR)
+        gps.append(_rationals(0x001F, [(error, _ALTITUDE_DENOMINATOR)]))
     # IFD0's size does not depend on the pointer values, so lay out once with zeros.
     pointers = [_long(0x8769, 0), _long(0x8825, 0)]
     exif_at = 8 + len(_ifd_bytes(ifd0 + pointers, 8))
@@ -381,7 +403,8 @@ def _xmp_packet(meta: ImageMetadata) -> str:
     ]
     if meta.image_source is not None:
         attrs.append(("drone-dji:ImageSource", meta.image_source))
-    attrs.append(("drone-dji:GpsStatus", "RTK" if meta.rtk_flag is not None else "Normal"))
+    status = meta.gps_status or ("RTK" if meta.rtk_flag is not None else "Normal")
+    attrs.append(("drone-dji:GpsStatus", status))
     for name, tag in _POSE_TAGS:
         value = getattr(meta, name)
         if value is not None:
