@@ -32,6 +32,13 @@ synth:                      # the digital twin
     total_station_horizontal_m: 0.002
     total_station_vertical_m: 0.003
     lever_arm_m: [0.10, 0.0, 0.35]   # camera from antenna, body frame x fwd, y right, z down
+    gnss_mode: rtk          # rtk | plain (uncorrected GNSS: metre errors, no RTK tags, EXIF GPSDOP)
+    plain_bias_horizontal_m: 1.5     # plain: slowly varying error (Gauss-Markov), per axis …
+    plain_bias_vertical_m: 3.0
+    plain_bias_time_s: 900.0         # … its correlation time
+    plain_noise_horizontal_m: 0.3    # plain: white error, fix to fix
+    plain_noise_vertical_m: 0.6
+    plain_pdop: 1.6                  # plain: written as EXIF GPSDOP (null: none, as DJI writes)
   gcps:
     count: 14
     marker_size_m: null     # null: the profile's size (tiny 2.0 m, small 1.2 m, full 0.8 m)
@@ -63,6 +70,10 @@ sfm:                        # pycolmap, CPU
   prior_position_std_m: [0.05, 0.10]   # horizontal, vertical (images without RTK σ tags)
   prior_std_from_rtk: true  # each prior weighted by the image's RtkStdLon/Lat/Hgt …
   prior_std_floor_m: [0.005, 0.008]    # … but never tighter than this
+  prior_position_std_plain_gps_m: [2.0, 5.0]  # no RTK, no EXIF accuracy tag (GPS SPS PS 2008: 3 m / 5 m
+                                              # at 95 % for good receivers, 9 m / 15 m the bound)
+  prior_gps_uere_m: 4.0     # EXIF GPSDOP x this = the sigma (single-frequency code range error, 1 sigma)
+  prior_check_alpha: 0.01   # warn when more centres lie outside their prior's 95 % ellipsoid than chance allows
   refine_focal: true
   refine_principal_point: false
   refine_distortion: true   # in the final adjustment (held at the guess while mapping)

@@ -191,6 +191,24 @@ class SensorParams(_Section):
     lever_arm_m
         Camera centre relative to the RTK antenna reference, in the aircraft body frame
         (x forward, y right, z down), metres; the metadata carry the antenna position.
+    gnss_mode
+        ``rtk`` (the M300 RTK: the ``gnss_*``/``rtk_*`` noise, RtkFlag and RtkStd tags) or
+        ``plain``: the aircraft's own uncorrected GNSS, metre-level, the JPEGs without any
+        RTK tag (``GpsStatus="Normal"``) but with EXIF ``GPSDOP``/``GPSMeasureMode``.
+    plain_bias_horizontal_m, plain_bias_vertical_m, plain_bias_time_s
+        ``plain``: σ per horizontal axis and vertical, metres, and correlation time,
+        seconds, of the slowly varying part of the error (a first-order Gauss–Markov
+        process: satellite orbit and clock, ionosphere and troposphere residuals of a
+        single-frequency code solution change over tens of minutes).
+    plain_noise_horizontal_m, plain_noise_vertical_m
+        ``plain``: σ of the white part, metres, independent from fix to fix (code noise,
+        multipath, the shutter-to-fix timing of a moving aircraft).
+    plain_pdop
+        ``plain``: the PDOP written as EXIF ``GPSDOP`` (3-D fix); ``null`` writes none, as
+        DJI cameras do. Defaults: 1.5 m + 0.3 m horizontal (≈ 3.8 m at 95 %, the SPS
+        Performance Standard's 2008 figure of "3 m or better" for well-designed
+        receivers, made worse by a moving, consumer-grade antenna) and 3 m + 0.6 m
+        vertical, 15 min, PDOP 1.6 (open sky).
     """
 
     gnss_horizontal_m: float = Field(0.01, ge=0)
@@ -207,6 +225,13 @@ class SensorParams(_Section):
     total_station_horizontal_m: float = Field(0.002, ge=0)
     total_station_vertical_m: float = Field(0.003, ge=0)
     lever_arm_m: tuple[float, float, float] = (0.10, 0.0, 0.35)
+    gnss_mode: Literal["rtk", "plain"] = "rtk"
+    plain_bias_horizontal_m: float = Field(1.5, ge=0)
+    plain_bias_vertical_m: float = Field(3.0, ge=0)
+    plain_bias_time_s: float = Field(900.0, gt=0)
+    plain_noise_horizontal_m: float = Field(0.3, ge=0)
+    plain_noise_vertical_m: float = Field(0.6, ge=0)
+    plain_pdop: float | None = Field(1.6, gt=0, le=50)
 
     def exact(self) -> SensorParams:
         """The same sensors without any noise (the lever arm stays: it is geometry)."""
@@ -224,6 +249,10 @@ _NOISE_FIELDS = (
     "lrf_relative",
     "total_station_horizontal_m",
     "total_station_vertical_m",
+    "plain_bias_horizontal_m",
+    "plain_bias_vertical_m",
+    "plain_noise_horizontal_m",
+    "plain_noise_vertical_m",
 )
 
 
@@ -411,14 +440,31 @@ class SfmParams(_Section):
         Use the GNSS positions: the free reconstruction is aligned to them by a robust
         similarity, then adjusted once more with them as position priors.
     prior_position_std_m
-        σ of those priors (east/north, up), metres, for images without RTK σ tags (or
-        for every image with ``prior_std_from_rtk: false``).
+        σ of those priors (east/north, up), metres, for RTK images without RTK σ tags (or
+        for every RTK image with ``prior_std_from_rtk: false``).
     prior_std_from_rtk
         Weight each image's prior by its own ``RtkStdLon/Lat/Hgt`` (DJI's RTK σ), so
         that a fixed solution holds the block's shape and a float one hardly counts.
     prior_std_floor_m
         Smallest prior σ (horizontal, vertical), metres: the RTK σ says nothing of the
         antenna-to-camera timing and lever arm, and a zero σ would freeze the camera.
+    prior_position_std_plain_gps_m
+        σ (per horizontal axis, vertical), metres, of an image positioned without RTK
+        (no RTK flag or σ tags, or a single-point/DGNSS/SBAS RtkFlag) that carries no
+        EXIF ``GPSHPositioningError`` or ``GPSDOP``: an uncorrected consumer GNSS. The
+        GPS SPS Performance Standard (2008, §3.8) bounds the global average at 9 m
+        horizontal, 15 m vertical (95 %: 3.7 m and 7.7 m σ); it reports well-designed
+        receivers at 3 m and 5 m (95 %: 1.2 m, 2.6 m σ). 2 m and 5 m lie between, the
+        vertical worse for DJI's barometer-aided ``AbsoluteAltitude``.
+    prior_gps_uere_m
+        User-equivalent range error, metres (1σ), that turns EXIF ``GPSDOP`` into a σ:
+        ``σ = DOP · UERE`` split over the axes in the proportions of
+        ``prior_position_std_plain_gps_m``. 4 m: the single-frequency code error budget,
+        dominated by the ionosphere left after the broadcast model.
+    prior_check_alpha
+        False-alarm rate of the prior check: it warns when more camera centres lie
+        outside their prior's 95 % ellipsoid than a binomial with p = 0.05 allows at
+        this level.
     refine_focal, refine_principal_point, refine_distortion
         What bundle adjustment may change in the cameras. The distortion is held at the
         intrinsics guess while mapping and refined in the final adjustment.
@@ -442,6 +488,9 @@ class SfmParams(_Section):
     prior_position_std_m: tuple[float, float] = (0.05, 0.10)
     prior_std_from_rtk: bool = True
     prior_std_floor_m: tuple[float, float] = (0.005, 0.008)
+    prior_position_std_plain_gps_m: tuple[float, float] = (2.0, 5.0)
+    prior_gps_uere_m: float = Field(4.0, gt=0)
+    prior_check_alpha: float = Field(0.01, gt=0, lt=1)
     refine_focal: bool = True
     refine_principal_point: bool = False
     refine_distortion: bool = True

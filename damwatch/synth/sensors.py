@@ -10,6 +10,12 @@ metadata are exact (to the printed precision of DJI's XMP).
 
 The laser target DJI writes (``LRFTargetLat/Lon/AbsAlt``) is computed the way the
 aircraft computes it: from its own (noisy) position, attitude and range.
+
+With ``gnss_mode: plain`` the aircraft flies without RTK: its position error is a slowly
+varying bias (:func:`plain_gnss_bias`, a Gauss–Markov process of σ ``plain_bias_*`` and
+correlation time ``plain_bias_time_s``) plus white noise (``plain_noise_*``), metres; the
+metadata carry no ``RtkFlag``/``RtkStd*``, ``GpsStatus="Normal"``, and the EXIF
+``GPSDOP`` (PDOP, ``GPSMeasureMode`` 3) where ``plain_pdop`` is set.
 """
 
 from __future__ import annotations
@@ -19,7 +25,7 @@ from dataclasses import dataclass
 from datetime import datetime
 
 import numpy as np
-from numpy.random import Generator
+from numpy.random import Generator, SeedSequence
 from numpy.typing import NDArray
 
 from damwatch.camera import body_axes, rotation_from_gimbal
@@ -28,10 +34,12 @@ from damwatch.params import SensorParams
 from damwatch.synth.flight import Capture
 from damwatch.transform.models import PlaneAnomalyTransform
 
-__all__ = ["TrueCamera", "antenna_position", "lrf_sigma_m", "observe", "survey_gcps"]
+__all__ = ["TrueCamera", "antenna_position", "lrf_sigma_m", "observe", "plain_gnss_bias", "survey_gcps"]
 
 FloatArray = NDArray[np.float64]
 _EARTH_RADIUS_M = 6_371_000.0  # converting metre-sized noise into degrees
+_BIAS_STREAM = 0xB1A5  # spawn key of the plain-GNSS bias's stream under the noise generator's seed
+_BIAS_TERMS = 64  # random-phase cosines summed for the bias process
 
 
 def antenna_position(capture: Capture, lever_arm_m: tuple[float, float, float]) -> FloatArray:
@@ -42,6 +50,39 @@ def antenna_position(capture: Capture, lever_arm_m: tuple[float, float, float]) 
 def lrf_sigma_m(distance_m: float, sensors: SensorParams) -> float:
     """σ of a laser range, metres: the spec bound ±(a + b·D) over ``lrf_bound_sigmas``."""
     return (sensors.lrf_constant_m + sensors.lrf_relative * distance_m) / sensors.lrf_bound_sigmas
+
+
+def plain_gnss_bias(sensors: SensorParams, rng: Generator, t_s: float) -> FloatArray:
+    """The slowly varying error of an uncorrected GNSS at time ``t_s``: east, north, up, metres.
+
+    A stationary Gaussian process with the covariance of a first-order Gauss–Markov
+    process, ``σ² exp(−|Δt| / τ)`` (σ ``plain_bias_horizontal_m`` per horizontal axis,
+    ``plain_bias_vertical_m`` vertical, τ ``plain_bias_time_s``), drawn as a sum of
+    random-phase cosines whose frequencies follow its (Cauchy) spectrum; so it can be
+    read at any time, image by image, and is the same process over one flight.
+
+    Parameters
+    ----------
+    rng
+        The flight's noise generator. The process's own draws come from a stream keyed by
+        this generator's seed (not from its draws), so that every image of the flight
+        sees one process, and ``rng`` is not advanced.
+    t_s
+        Time, seconds (any origin: the process is stationary).
+
+    Returns
+    -------
+    ndarray, shape (3,)
+    """
+    seq = rng.bit_generator.seed_seq
+    if not isinstance(seq, SeedSequence):
+        raise ValueError("the noise generator must be seeded through a numpy SeedSequence")
+    own = np.random.default_rng(SeedSequence(seq.entropy, spawn_key=(*seq.spawn_key, _BIAS_STREAM)))
+    omega = own.standard_cauchy((3, _BIAS_TERMS)) / sensors.plain_bias_time_s  # rad/s
+    phase = own.uniform(0.0, 2.0 * math.pi, (3, _BIAS_TERMS))
+    unit = math.sqrt(2.0 / _BIAS_TERMS) * np.cos(omega * t_s + phase).sum(axis=1)
+    sigma = np.array([sensors.plain_bias_horizontal_m] * 2 + [sensors.plain_bias_vertical_m])
+    return np.asarray(unit * sigma, dtype=np.float64)
 
 
 @dataclass(frozen=True)
@@ -104,13 +145,26 @@ def observe(
     """
     antenna = antenna_position(capture, sensors.lever_arm_m)
     lat, lon, h = (float(v[0]) for v in truth.inverse(antenna[None, :]))
-    fixed = rng.random() >= sensors.rtk_float_fraction
-    factor = 1.0 if fixed else sensors.rtk_float_factor
-    ppm = sensors.gnss_ppm * 1e-6 * sensors.rtk_base_distance_m
-    sigma_h = factor * (sensors.gnss_horizontal_m + ppm)
-    sigma_v = factor * (sensors.gnss_vertical_m + ppm)
-    de, dn = rng.normal(0.0, 1.0, 2) * sigma_h
-    du = rng.normal() * sigma_v
+    rtk_flag: int | None = None
+    sigma_h: float | None = None
+    sigma_v: float | None = None
+    pdop: float | None = None
+    if sensors.gnss_mode == "plain":
+        t_s = (when - datetime(when.year, when.month, when.day)).total_seconds()
+        white = rng.normal(0.0, 1.0, 3) * np.array(
+            [sensors.plain_noise_horizontal_m] * 2 + [sensors.plain_noise_vertical_m]
+        )
+        de, dn, du = (float(v) for v in plain_gnss_bias(sensors, rng, t_s) + white)
+        pdop = sensors.plain_pdop
+    else:
+        fixed = rng.random() >= sensors.rtk_float_fraction
+        factor = 1.0 if fixed else sensors.rtk_float_factor
+        ppm = sensors.gnss_ppm * 1e-6 * sensors.rtk_base_distance_m
+        sigma_h = factor * (sensors.gnss_horizontal_m + ppm)
+        sigma_v = factor * (sensors.gnss_vertical_m + ppm)
+        de, dn = rng.normal(0.0, 1.0, 2) * sigma_h
+        du = rng.normal() * sigma_v
+        rtk_flag = RTK_FIXED if fixed else RTK_FLOAT
     lat_m = lat + math.degrees(dn / _EARTH_RADIUS_M)
     lon_m = lon + math.degrees(de / (_EARTH_RADIUS_M * math.cos(math.radians(lat))))
     h_m = h + du
@@ -150,7 +204,7 @@ def observe(
         flight_yaw_deg=_wrap(heading),
         flight_pitch_deg=0.0,
         flight_roll_deg=0.0,
-        rtk_flag=RTK_FIXED if fixed else RTK_FLOAT,
+        rtk_flag=rtk_flag,
         rtk_std_lon_m=sigma_h,
         rtk_std_lat_m=sigma_h,
         rtk_std_hgt_m=sigma_v,
@@ -160,7 +214,13 @@ def observe(
         make="DJI",
         datetime_original=when,
         image_source=image_source,
-        **lrf,
+        gps_status=None if rtk_flag is not None else "Normal",
+        gps_measure_mode=None if pdop is None else "3",
+        gps_dop=pdop,
+        lrf_distance_m=lrf.get("lrf_distance_m"),
+        lrf_target_lat_deg=lrf.get("lrf_target_lat_deg"),
+        lrf_target_lon_deg=lrf.get("lrf_target_lon_deg"),
+        lrf_target_abs_alt_m=lrf.get("lrf_target_abs_alt_m"),
     )
     c = np.asarray(capture.center_m)
     c_lat, c_lon, c_h = (float(v[0]) for v in truth.inverse(c[None, :]))
