@@ -183,6 +183,7 @@ def sfm_flow(
         "registered": len(geo.model.views),
         "images": len(table.records) + len(table.skipped),
         "skipped": [s.reason for s in table.skipped],
+        "prior_warning": geo.prior_check.warning if geo.prior_check is not None else None,
     }
     if geo.registration is None:
         doc["note"] = "no GCPs: the reconstruction is aligned to the GNSS positions only; no transform fitted"
