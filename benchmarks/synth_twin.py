@@ -17,6 +17,7 @@ from pathlib import Path
 
 from _common import machine, write_result
 
+from damwatch.dataset import DamData
 from damwatch.params import SynthParams
 from damwatch.synth.twin import build_world, plan_epoch, render_epoch
 
@@ -40,11 +41,15 @@ def main() -> None:
         with tempfile.TemporaryDirectory() as tmp:
             t1 = time.perf_counter()
             render_epoch(
-                world, replace(content, captures=shots), Path(tmp), log=lambda _line: None, scan=False
+                world,
+                replace(content, captures=shots),
+                DamData(Path(tmp)),
+                log=lambda _line: None,
+                scan=False,
             )
             t_render = time.perf_counter() - t1
             t2 = time.perf_counter()
-            render_epoch(world, replace(content, captures=[]), Path(tmp), log=lambda _line: None)
+            render_epoch(world, replace(content, captures=[]), DamData(Path(tmp)), log=lambda _line: None)
             t_scan = time.perf_counter() - t2
         cam = world.profile.rgb_camera()
         per_image = t_render / len(shots)

@@ -19,6 +19,7 @@ import numpy as np
 import pytest
 
 from damwatch.camera import h20t_wide
+from damwatch.dataset import DamData
 from damwatch.ingest import read_dji_metadata
 from damwatch.ingest.dji import ImageMetadata
 from damwatch.params import SensorParams, SfmParams, SynthParams
@@ -73,9 +74,9 @@ def flight(tmp_path_factory: pytest.TempPathFactory) -> Flight:
     synth = SynthParams(sensors=SensorParams().exact())
     world = build_world(synth)
     content = plan_epoch(world, 0)
-    epoch = tmp_path_factory.mktemp("epoch")
-    files = render_epoch(world, content, epoch, log=lambda _line: None, scan=False)
-    rgb = epoch / "rgb"
+    dam = DamData(tmp_path_factory.mktemp("dam"))
+    files = render_epoch(world, content, dam, log=lambda _line: None, scan=False)
+    rgb = dam.epoch(content.epoch).rgb
     paths = sorted(rgb.glob("*_W.JPG"))
     projection = world.truth.projection
     centres = camera_priors(paths, projection, synth.sensors.lever_arm_m)

@@ -15,6 +15,7 @@ import numpy as np
 import pytest
 
 from damwatch.camera import Intrinsics, Pose, project
+from damwatch.dataset import DamData
 from damwatch.ingest import read_dji_metadata
 from damwatch.params import SensorParams, SynthParams
 from damwatch.synth.flight import PROFILES
@@ -157,9 +158,10 @@ def test_gcp_projects_to_its_detected_marker_centre(exact: tuple) -> None:  # ty
 def test_zero_noise_metadata_laser_and_round_trip(exact: tuple, tmp_path: Path) -> None:  # type: ignore[type-arg]
     params, world, content = exact
     shots = [c for c in content.captures if c.kind == "inspection"][:2] + content.captures[:1]
-    files = render_epoch(world, replace(content, captures=shots), tmp_path, log=lambda _line: None)
+    dam = DamData(tmp_path)
+    files = render_epoch(world, replace(content, captures=shots), dam, log=lambda _line: None)
     for cap, written in zip(shots, files.metadata, strict=True):
-        read = read_dji_metadata(tmp_path / "rgb" / f"{cap.name}_W.JPG")
+        read = read_dji_metadata(dam.epoch(content.epoch).rgb_image(f"{cap.name}_W.JPG"))
         # what the reader sees is what was written, to DJI's printed precision
         assert read.lat_deg == pytest.approx(written.lat_deg, abs=1e-9)
         assert read.lon_deg == pytest.approx(written.lon_deg, abs=1e-9)

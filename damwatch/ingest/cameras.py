@@ -20,7 +20,7 @@ from pathlib import Path
 
 from damwatch.ingest.dji import ImageRecord, SkippedImage, rtk_flag_name, scan_dji_folder
 
-__all__ = ["CAMERA_COLUMNS", "CameraTable", "epoch_images", "read_cameras", "write_cameras_csv"]
+__all__ = ["CAMERA_COLUMNS", "CameraTable", "read_cameras", "write_cameras_csv"]
 
 CAMERA_COLUMNS = (
     "image",
@@ -90,11 +90,6 @@ class CameraTable:
                 row[col] = getattr(r.meta, _FIELDS.get(col, col))
             out.append(row)
         return out
-
-
-def epoch_images(epoch: Path) -> Path:
-    """The folder of an epoch's RGB images: ``EPOCH/rgb`` where there is one, else ``EPOCH`` itself."""
-    return epoch / "rgb" if (epoch / "rgb").is_dir() else epoch
 
 
 def read_cameras(folder: str | Path) -> CameraTable:

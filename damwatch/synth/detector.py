@@ -51,6 +51,7 @@ from numpy.random import Generator
 from numpy.typing import NDArray
 
 from damwatch.camera import Intrinsics, Pose, h20t_wide, h20t_zoom, pixel_rays, project
+from damwatch.dataset import DetectorData
 from damwatch.synth.layout import ZONES, standing_height, zone_box
 from damwatch.synth.markers import GcpMarker, layout_gcps
 from damwatch.synth.objects import ObjectKind, PlacedObject, make_distractor, make_person
@@ -870,20 +871,16 @@ def _split(n_images: int, seed: int, val_fraction: float) -> list[str]:
     return ["val" if k in val else "train" for k in range(n_images)]
 
 
-def _clear(out: Path) -> None:
+def _clear(data: DetectorData) -> None:
     """Remove an earlier dataset's images, labels and Ultralytics label caches (only those)."""
-    for kind in ("images", "labels"):
-        for split in ("train", "val"):
-            folder = out / kind / split
+    for split in data.SPLITS:
+        for folder in (data.images(split), data.labels(split)):
             if folder.is_dir():
                 for f in folder.iterdir():
                     if f.is_file() and _NAME.match(f.name):
                         f.unlink()
-        folder = out / kind
-        if folder.is_dir():
-            for f in folder.glob("*.cache"):
-                if f.is_file():
-                    f.unlink()
+    for f in data.label_caches():
+        f.unlink()
 
 
 def _stats(values: list[float]) -> dict[str, float]:
@@ -941,10 +938,11 @@ def write_detector_dataset(
     world = build_detector_world(seed, dam)
     splits = _split(n_images, seed, val_fraction)
     out.mkdir(parents=True, exist_ok=True)
-    _clear(out)
-    for kind in ("images", "labels"):
-        for split in ("train", "val"):
-            (out / kind / split).mkdir(parents=True, exist_ok=True)
+    data = DetectorData(out)
+    _clear(data)
+    for split in data.SPLITS:
+        data.images(split).mkdir(parents=True, exist_ok=True)
+        data.labels(split).mkdir(parents=True, exist_ok=True)
 
     meta_rows: list[dict[str, Any]] = []
     box_rows: list[list[Any]] = []
@@ -953,11 +951,11 @@ def write_detector_dataset(
     for k in range(n_images):
         sample = render_detector_sample(world, k, imgsz)
         stem, split = f"{k:06d}", splits[k]
-        (out / "images" / split / f"{stem}.jpg").write_bytes(sample.jpeg())
-        (out / "labels" / split / f"{stem}.txt").write_text(
+        data.image(split, stem).write_bytes(sample.jpeg())
+        data.label(split, stem).write_text(
             "".join(f"{line}\n" for line in sample.label_lines()), encoding="utf-8"
         )
-        name = f"images/{split}/{stem}.jpg"
+        name = data.image_key(split, stem)
         meta_rows.append({"image": name, "split": split, **sample.meta})
         for p in sample.people:
             box_rows.append(
@@ -984,17 +982,16 @@ def write_detector_dataset(
             f"(box h {m['min_box_h_px']}–{m['max_box_h_px']} px)"
         )
 
-    write_csv(out / "meta.csv", list(meta_rows[0]), [list(r.values()) for r in meta_rows])
-    write_csv(out / "boxes.csv", _BOX_COLUMNS, box_rows)
-    data = {
+    write_csv(data.meta, list(meta_rows[0]), [list(r.values()) for r in meta_rows])
+    write_csv(data.boxes, _BOX_COLUMNS, box_rows)
+    ultralytics = {
         "path": str(out.resolve()),
-        "train": "images/train",
-        "val": "images/val",
+        **{split: data.images(split).relative_to(out).as_posix() for split in data.SPLITS},
         "names": {0: "person"},
         "nc": 1,
     }
-    (out / "data.yaml").write_text(
-        yaml.safe_dump(data, sort_keys=False, allow_unicode=True), encoding="utf-8"
+    data.data_yaml.write_text(
+        yaml.safe_dump(ultralytics, sort_keys=False, allow_unicode=True), encoding="utf-8"
     )
 
     edges = np.asarray(SIZE_BINS_PX)
@@ -1024,6 +1021,6 @@ def write_detector_dataset(
         "focal_px": _stats([float(r["fx_px"]) for r in meta_rows]),
     }
     # timings differ run to run: keep them out of the file, which must be byte-identical
-    write_json_atomic(summary, out / "summary.json")
+    write_json_atomic(summary, data.summary)
     seconds = time.perf_counter() - t0
     return {**summary, "seconds_total": round(seconds, 3), "images_per_s": round(n_images / seconds, 4)}

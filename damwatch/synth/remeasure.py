@@ -22,6 +22,7 @@ import open3d as o3d
 import pandas as pd
 from numpy.typing import NDArray
 
+from damwatch.dataset import DamData
 from damwatch.errors import DegenerateGeometryError, InputFileError
 from damwatch.ingest.dji import ImageMetadata, read_dji_metadata
 from damwatch.localise.capture import capture_geometry
@@ -176,7 +177,7 @@ def twin_params(twin: Path) -> SynthParams:
     InputFileError
         If the folder is not a twin (no readable ``truth/synth.json``).
     """
-    path = Path(twin) / "truth" / "synth.json"
+    path = DamData(Path(twin)).truth.synth
     try:
         doc = json.loads(path.read_text(encoding="utf-8"))
         return SynthParams.model_validate(doc["params"])
@@ -235,12 +236,12 @@ def remeasure_pedestrians(
     counts : dict
         ``boxes`` considered, ``located``, ``missed`` (rays off the surface).
     """
-    root = Path(twin) / "truth"
-    feet = {(r["epoch"], r["id"]): [float(r[k]) for k in "XYZ"] for r in _csv(root / "targets.csv")}
-    pitch = {Path(r["image"]).as_posix(): float(r["pitch_deg"]) for r in _csv(root / "cameras.csv")}
+    dam = DamData(Path(twin))
+    feet = {(r["epoch"], r["id"]): [float(r[k]) for k in "XYZ"] for r in _csv(dam.truth.targets)}
+    pitch = {Path(r["image"]).as_posix(): float(r["pitch_deg"]) for r in _csv(dam.truth.cameras)}
     boxes: dict[tuple[str, str], list[tuple[str, Detection]]] = {}
-    for r in _csv(root / "boxes.csv"):
-        image = f"epochs/{r['epoch']}/rgb/{r['image']}"
+    for r in _csv(dam.truth.boxes):
+        image = dam.image_key(r["epoch"], r["image"])
         if not min_pitch_deg <= pitch[image] <= max_pitch_deg:
             continue
         box = (float(r["x_min"]), float(r["y_min"]), float(r["x_max"]), float(r["y_max"]))
@@ -252,9 +253,10 @@ def remeasure_pedestrians(
     missed = 0
     for (epoch, image), items in sorted(boxes.items()):
         if epoch not in surfaces:
-            scan = Path(twin) / "epochs" / epoch / "scan" / "scan.ply"
-            surfaces[epoch] = Surface.read(scan, cell_m=cell_m, fill_distance_m=fill_distance_m)
-        path = Path(twin) / "epochs" / epoch / "rgb" / image
+            surfaces[epoch] = Surface.read(
+                dam.epoch(epoch).scan_ply, cell_m=cell_m, fill_distance_m=fill_distance_m
+            )
+        path = dam.epoch(epoch).rgb_image(image)
         meta = read_dji_metadata(path)
         intrinsics = camera_guess(meta.image_source, meta.width or 1, meta.height or 1)
         uv = np.array([d.bottom_centre_px for _, d in items])

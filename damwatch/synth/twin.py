@@ -1,21 +1,12 @@
 """The digital twin written to disk: a dam, its GCPs, epochs of flights, and the truth.
 
-Layout (``OUT`` is the folder given)::
-
-    OUT/dam.yaml                       the dam's configuration (projection, GCP file, fence)
-    OUT/gcps.csv                       name,X,Y,Z,lat,lon,h,marker_id: total-station local, RTK geodetic
-    OUT/epochs/<epoch>/rgb/DJI_0001_W.JPG       wide-camera JPEGs with DJI EXIF/XMP metadata
-    OUT/epochs/<epoch>/thermal/DJI_0001_T.tif   16-bit centi-kelvin radiometric thermal images
-    OUT/epochs/<epoch>/labels/DJI_0001_W.txt    YOLO boxes of the people (class 0)
-    OUT/epochs/<epoch>/gcp_list.txt             ODM GCP file from the true marker projections
-    OUT/epochs/<epoch>/scan/scan.ply, scan.las  terrestrial laser scan (local frame)
-    OUT/truth/transform.json           the true WGS-84 ↔ local transform
-    OUT/truth/check_points.csv         name,lat,lon,h,X,Y,Z over the whole flight volume
-    OUT/truth/cameras.csv              image,lat,lon,h,X,Y,Z,yaw_deg,pitch_deg,roll_deg
-    OUT/truth/targets.csv              id,epoch,kind,X,Y,Z,X_center,Y_center,Z_center
-    OUT/truth/boxes.csv                every person's box in every image, with its id
-    OUT/truth/seepage.geojson          seepage and cool-spot outlines (local X, Y)
-    OUT/truth/synth.json               the parameters used and the counts
+It is written through :class:`damwatch.dataset.DamData`, whose module documents the
+layout: ``dam.yaml`` and ``gcps.csv`` (total-station local, RTK geodetic, marker ids), per
+epoch the wide-camera JPEGs with DJI EXIF/XMP metadata, 16-bit centi-kelvin thermal
+images, YOLO labels of the people, an ODM ``gcp_list.txt`` from the true marker
+projections and a terrestrial laser scan; and the truth (the true transform, check
+points over the flight volume, true cameras, targets, boxes, seepage outlines, and the
+parameters used with the counts in ``synth.json``).
 
 Epoch ids are ISO dates, 30 days apart from 2024-05-06. Every random draw comes from a
 generator seeded by ``(seed, purpose, epoch, …)``, so the same parameters give
@@ -41,8 +32,10 @@ from numpy.random import Generator
 from numpy.typing import NDArray
 
 from damwatch.camera import Intrinsics, Pose, project
+from damwatch.dataset import DamData, EpochData
 from damwatch.ingest.dji import ImageMetadata
 from damwatch.params import SynthParams
+from damwatch.progress import advance
 from damwatch.synth.dji_metadata import write_dji_jpeg
 from damwatch.synth.flight import PROFILES, Capture, FlightProfile, plan_flight
 from damwatch.synth.layout import place_distractors, place_people, seepage_patches
@@ -284,9 +277,11 @@ class EpochFiles:
 
 
 def render_epoch(
-    world: TwinWorld, content: EpochContent, folder: Path, *, log: Callable[[str], None], scan: bool = True
+    world: TwinWorld, content: EpochContent, dam: DamData, *, log: Callable[[str], None], scan: bool = True
 ) -> EpochFiles:
-    """Render and write one epoch's images, metadata, labels, GCP file and (with ``scan``) laser scan."""
+    """Render and write one epoch's images, metadata, labels, GCP file and (with ``scan``) laser scan
+    into ``dam``'s folder of the epoch."""
+    folder = dam.epoch(content.epoch)
     p = world.params
     cam = world.profile.rgb_camera()
     tcam = world.profile.thermal_camera()
@@ -308,46 +303,47 @@ def render_epoch(
             world.truth,
             p.sensors,
             noise,
-            image_name=f"epochs/{content.epoch}/rgb/{name}",
+            image_name=dam.image_key(content.epoch, name),
             width=cam.width,
             height=cam.height,
             when=start + timedelta(seconds=3 * k),
             takeoff_h_m=takeoff,
             true_range_m=laser if laser is not None and np.isfinite(laser) else None,
         )
-        write_dji_jpeg(folder / "rgb" / name, np.ascontiguousarray(rgb.image[:, :, ::-1]), meta)
+        write_dji_jpeg(folder.rgb_image(name), np.ascontiguousarray(rgb.image[:, :, ::-1]), meta)
         files.cameras.append(record)
         files.metadata.append(meta)
         thermal = render_thermal(content.scene, tcam, pose, content.patches, seed=p.seed, noise_rng=img_rng)
-        write_thermal_tiff(thermal.celsius, folder / "thermal" / f"{cap.name}_T.tif")
+        write_thermal_tiff(thermal.celsius, folder.thermal_image(cap.name))
         boxes = person_boxes(rgb.triangle, content.first_triangle, content.people)
         lines = [
             f"0 {(x0 + x1) / 2 / cam.width:.6f} {(y0 + y1) / 2 / cam.height:.6f} "
             f"{(x1 - x0) / cam.width:.6f} {(y1 - y0) / cam.height:.6f}"
             for _, x0, y0, x1, y1, _ in boxes
         ]
-        (folder / "labels").mkdir(parents=True, exist_ok=True)
-        (folder / "labels" / f"{cap.name}_W.txt").write_text("".join(f"{line}\n" for line in lines))
+        folder.labels.mkdir(parents=True, exist_ok=True)
+        folder.label_file(name).write_text("".join(f"{line}\n" for line in lines))
         files.boxes += [(content.epoch, name, pid, x0, y0, x1, y1, n) for pid, x0, y0, x1, y1, n in boxes]
         for gcp, u, v in gcp_observations(content.scene, cam, pose, world.markers):
             files.gcp_observations.append((gcp, u, v, name))
         log(f"  {content.epoch} {name} ({cap.kind}) {len(boxes)} people")
-    _write_gcp_list(world, folder / "gcp_list.txt", files.gcp_observations)
+        advance(f"twin {content.epoch}", k + 1, len(content.captures))
+    _write_gcp_list(world, folder.gcp_list, files.gcp_observations)
     if scan:
         _write_scan(world, content, folder)
     return files
 
 
-def _write_scan(world: TwinWorld, content: EpochContent, folder: Path) -> None:
+def _write_scan(world: TwinWorld, content: EpochContent, folder: EpochData) -> None:
     p = world.params
     cloud = simulate_scan(
         world.scene,
         default_stations(world.scene, angular_step_deg=SCAN_STEP_DEG[p.profile]),
         seeded_rng(p.seed, _SCAN, content.index),
     )
-    (folder / "scan").mkdir(parents=True, exist_ok=True)
-    write_ply(cloud, folder / "scan" / "scan.ply")
-    write_las(cloud, folder / "scan" / "scan.las", creation_date=date.fromisoformat(content.epoch))
+    folder.scan.mkdir(parents=True, exist_ok=True)
+    write_ply(cloud, folder.scan_ply)
+    write_las(cloud, folder.scan_las, creation_date=date.fromisoformat(content.epoch))
 
 
 def _write_gcp_list(world: TwinWorld, path: Path, observations: list[tuple[str, float, float, str]]) -> None:
@@ -379,7 +375,7 @@ def label_owners(twin: Path) -> dict[tuple[str, str], str]:
     """
     owners: dict[tuple[str, str], str] = {}
     lines: dict[tuple[str, str], int] = {}
-    with (Path(twin) / "truth" / "boxes.csv").open(newline="", encoding="utf-8") as fh:
+    with DamData(Path(twin)).truth.boxes.open(newline="", encoding="utf-8") as fh:
         for r in csv.DictReader(fh):
             key = (r["epoch"], r["image"])
             lines[key] = lines.get(key, 0) + 1
@@ -396,7 +392,7 @@ def write_csv(path: Path, header: list[str], rows: list[list[Any]]) -> None:
         w.writerows(rows)
 
 
-def _dam_yaml(world: TwinWorld, path: Path) -> None:
+def _dam_yaml(world: TwinWorld, dam: DamData) -> None:
     g = world.geometry
     half_l, half_w = g.crest_length_m / 2 + 5.0, g.crest_width_m / 2
     zones = [
@@ -440,11 +436,11 @@ def _dam_yaml(world: TwinWorld, path: Path) -> None:
         "name": f"twin-{world.params.dam}",
         "projection": world.truth.projection.srs,
         "height_reference": f"twin local datum (crest at {g.crest_z_m:g} m)",
-        "gcp_file": "gcps.csv",
+        "gcp_file": dam.gcp_file.relative_to(dam.path).as_posix(),
         "fence_zones": zones,
         "schedule": "0 9 * * 1",
     }
-    path.write_text(yaml.safe_dump(doc, sort_keys=False), encoding="utf-8")
+    dam.dam_config.write_text(yaml.safe_dump(doc, sort_keys=False), encoding="utf-8")
 
 
 def write_twin(out: Path, params: SynthParams, *, log: Callable[[str], None] | None = None) -> dict[str, Any]:
@@ -467,10 +463,11 @@ def write_twin(out: Path, params: SynthParams, *, log: Callable[[str], None] | N
     say = log or (lambda _line: None)
     t0 = time.perf_counter()
     out.mkdir(parents=True, exist_ok=True)
+    dam = DamData(out)
     world = build_world(params)
-    _dam_yaml(world, out / "dam.yaml")
+    _dam_yaml(world, dam)
     write_csv(
-        out / "gcps.csv",
+        dam.gcp_file,
         ["name", "X", "Y", "Z", "lat", "lon", "h", "marker_id"],
         [
             [
@@ -484,8 +481,8 @@ def write_twin(out: Path, params: SynthParams, *, log: Callable[[str], None] | N
             for k, m in enumerate(world.markers)
         ],
     )
-    truth_dir = out / "truth"
-    write_json_atomic({"damwatch_transform": 1, **world.truth.to_dict()}, truth_dir / "transform.json")
+    truth = dam.truth
+    write_json_atomic({"damwatch_transform": 1, **world.truth.to_dict()}, truth.transform)
 
     cameras: list[TrueCamera] = []
     boxes: list[tuple[str, str, str, int, int, int, int, int]] = []
@@ -496,7 +493,7 @@ def write_twin(out: Path, params: SynthParams, *, log: Callable[[str], None] | N
     for index in range(params.epochs):
         t_epoch = time.perf_counter()
         content = plan_epoch(world, index)
-        files = render_epoch(world, content, out / "epochs" / content.epoch, log=say)
+        files = render_epoch(world, content, dam, log=say)
         timings[content.epoch] = time.perf_counter() - t_epoch
         cameras += files.cameras
         boxes += files.boxes
@@ -525,7 +522,7 @@ def write_twin(out: Path, params: SynthParams, *, log: Callable[[str], None] | N
             )
 
     write_csv(
-        truth_dir / "cameras.csv",
+        truth.cameras,
         ["image", "lat", "lon", "h", "X", "Y", "Z", "yaw_deg", "pitch_deg", "roll_deg"],
         [
             [
@@ -542,16 +539,16 @@ def write_twin(out: Path, params: SynthParams, *, log: Callable[[str], None] | N
         ],
     )
     write_csv(
-        truth_dir / "targets.csv",
+        truth.targets,
         ["id", "epoch", "kind", "X", "Y", "Z", "X_center", "Y_center", "Z_center"],
         [[*row[:3], *(f"{v:.4f}" for v in row[3:])] for row in targets],
     )
     write_csv(
-        truth_dir / "boxes.csv",
+        truth.boxes,
         ["epoch", "image", "id", "x_min", "y_min", "x_max", "y_max", "visible_px"],
         [list(b) for b in boxes],
     )
-    (truth_dir / "seepage.geojson").write_text(
+    (truth.seepage).write_text(
         json.dumps(
             {"type": "FeatureCollection", "crs_note": "local dam frame, metres", "features": features},
             indent=1,
@@ -569,7 +566,7 @@ def write_twin(out: Path, params: SynthParams, *, log: Callable[[str], None] | N
         z_range_m=(world.geometry.base_z_m - 5.0, highest + 20.0),
     )
     write_csv(
-        truth_dir / "check_points.csv",
+        truth.check_points,
         ["name", "lat", "lon", "h", "X", "Y", "Z"],
         [
             [
@@ -595,7 +592,5 @@ def write_twin(out: Path, params: SynthParams, *, log: Callable[[str], None] | N
         "params": params.model_dump(mode="json"),
     }
     # timings differ run to run: keep them out of the files that must be byte-identical
-    write_json_atomic(
-        {k: v for k, v in summary.items() if not k.startswith("seconds")}, truth_dir / "synth.json"
-    )
+    write_json_atomic({k: v for k, v in summary.items() if not k.startswith("seconds")}, truth.synth)
     return summary

@@ -6,6 +6,7 @@ from pathlib import Path
 
 import yaml
 
+from damwatch.dataset import DamData
 from damwatch.params import SynthParams
 from damwatch.synth.pairs import synth_pairs
 from damwatch.transform.io import write_json_atomic
@@ -23,16 +24,17 @@ def write_pairs_dataset(out: Path, params: SynthParams, *, dam_name: str = "demo
         The files written.
     """
     out.mkdir(parents=True, exist_ok=True)
+    dam = DamData(out)
     synthetic = synth_pairs(params)
-    dam_yaml = out / "dam.yaml"
+    dam_yaml = dam.dam_config
     dam_yaml.write_text(
         yaml.safe_dump(
             {"name": dam_name, "projection": "auto", "height_reference": "local dam datum"}, sort_keys=False
         ),
         encoding="utf-8",
     )
-    pairs_csv = out / "pairs.csv"
+    pairs_csv = dam.pairs
     write_pairs_csv(synthetic.pairs, pairs_csv)
-    truth = out / "truth" / "transform.json"
+    truth = dam.truth.transform
     write_json_atomic({"damwatch_transform": 1, **synthetic.truth.to_dict()}, truth)
     return [dam_yaml, pairs_csv, truth]
