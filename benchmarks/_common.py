@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import csv
 import json
 import os
 import platform
@@ -35,12 +34,6 @@ def write_result(doc: dict[str, Any], out: Path, *, default: Callable[[Any], Any
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(doc, indent=2, default=default) + "\n", encoding="utf-8")
     print(f"wrote {out}")
-
-
-def true_centres(twin: Path) -> dict[str, np.ndarray]:
-    """A twin's true camera centres, local metres, by image name (``truth/cameras.csv``)."""
-    with (twin / "truth" / "cameras.csv").open() as fh:
-        return {Path(r["image"]).name: np.array([float(r[k]) for k in "XYZ"]) for r in csv.DictReader(fh)}
 
 
 def centre_errors(names: list[str], centres: np.ndarray, truth: dict[str, np.ndarray]) -> dict[str, Any]:

@@ -23,9 +23,7 @@ anomaly beats the single offset. Writes JSON.
 from __future__ import annotations
 
 import argparse
-import csv
 import json
-import math
 import tempfile
 import time
 from dataclasses import replace
@@ -33,47 +31,26 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from _common import centre_errors, machine, true_centres, write_result
+from _common import centre_errors, machine, write_result
 from numpy.typing import NDArray
 
+from damwatch.dataset import DamData
 from damwatch.ingest.cameras import read_cameras
-from damwatch.params import Params, SensorParams, SynthParams, TransformParams, load_params
+from damwatch.params import Params, SensorParams, TransformParams, load_params
+from damwatch.plots import FIT_COLOURS, error_by_height
 from damwatch.projection import Projection
 from damwatch.sfm.gcps import detect_in_folder, read_gcp_table
 from damwatch.sfm.georef import Georeference, georeference, sfm_inputs
+from damwatch.sfm.observations import marker_names
 from damwatch.sfm.reconstruct import load_model, reconstruct
+from damwatch.synth.remeasure import twin_params
+from damwatch.synth.scene import DamGeometry
 from damwatch.synth.sensors import survey_gcps
+from damwatch.synth.truth import read_true_cameras
 from damwatch.transform import fit_transform
+from damwatch.transform.accuracy import VolumePoints, accuracy_by_height, volume_points
 from damwatch.transform.io import read_transform
 from damwatch.transform.pairs import ControlPairs
-
-BANDS_M = ((0.0, 20.0), (20.0, 40.0), (40.0, 60.0), (60.0, 90.0), (90.0, 150.0))
-
-
-def score(
-    transform: Any, local: np.ndarray, lat: np.ndarray, lon: np.ndarray, h: np.ndarray, crest_z: float
-) -> dict[str, Any]:
-    err = transform.forward(lat, lon, h) - local
-    planar = np.hypot(err[:, 0], err[:, 1])
-    above = local[:, 2] - crest_z
-    bands = []
-    for lo, hi in BANDS_M:
-        sel = (above >= lo) & (above < hi)
-        if sel.any():
-            bands.append(
-                {
-                    "above_crest_m": [lo, hi],
-                    "n": int(sel.sum()),
-                    "rmse_planar_m": float(np.sqrt((planar[sel] ** 2).mean())),
-                    "rmse_vertical_m": float(np.sqrt((err[sel, 2] ** 2).mean())),
-                }
-            )
-    return {
-        "rmse_planar_m": float(np.sqrt((planar**2).mean())),
-        "rmse_vertical_m": float(np.sqrt((err[:, 2] ** 2).mean())),
-        "p90_planar_m": float(np.percentile(planar, 90)),
-        "by_height": bands,
-    }
 
 
 def _band_ratios(results: dict[str, Any]) -> list[dict[str, Any]]:
@@ -90,67 +67,6 @@ def _band_ratios(results: dict[str, Any]) -> list[dict[str, Any]]:
             }
         out.append(row)
     return out
-
-
-def write_fig5(results: dict[str, Any], path: Path) -> None:
-    """Paper Fig. 5 as an SVG: 3-D RMSE of each fit by height above the crest (log scale)."""
-    names = [
-        "uav_four_param_h2",
-        "uav_fixed_anomaly",
-        "uav_helmert7",
-        "gcp_four_param_h1",
-        "gcp_fixed_anomaly",
-    ]
-    colours = ["#1b6ca8", "#6aa84f", "#999999", "#cc4125", "#e69138"]
-    w, h, left, bottom, top = 640, 400, 70, 50, 20
-    series = {
-        n: [
-            (sum(b["above_crest_m"]) / 2, math.hypot(b["rmse_planar_m"], b["rmse_vertical_m"]))
-            for b in results[n]["by_height"]
-        ]
-        for n in names
-    }
-    xs = [x for pts in series.values() for x, _ in pts]
-    ys = [y for pts in series.values() for _, y in pts]
-    x0, x1 = 0.0, max(xs) * 1.1
-    y0, y1 = math.log10(min(ys) / 1.5), math.log10(max(ys) * 1.5)
-
-    def px(x: float, y: float) -> tuple[float, float]:
-        return (
-            left + (x - x0) / (x1 - x0) * (w - left - 20),
-            top + (y1 - math.log10(y)) / (y1 - y0) * (h - top - bottom),
-        )
-
-    parts = [
-        f'<svg xmlns="http://www.w3.org/2000/svg" width="{w}" height="{h}" '
-        'font-family="sans-serif" font-size="12">'
-    ]
-    parts.append(f'<rect width="{w}" height="{h}" fill="white"/>')
-    for k in range(math.floor(y0), math.ceil(y1) + 1):
-        for m in (1, 2, 5):
-            v = m * 10.0**k
-            if y0 <= math.log10(v) <= y1:
-                _, yy = px(x0, v)
-                parts.append(f'<line x1="{left}" x2="{w - 20}" y1="{yy:.1f}" y2="{yy:.1f}" stroke="#eee"/>')
-                parts.append(f'<text x="{left - 6}" y="{yy + 4:.1f}" text-anchor="end">{v * 1000:g}</text>')
-    parts.append(
-        f'<text x="14" y="{h / 2}" transform="rotate(-90 14 {h / 2})" '
-        'text-anchor="middle">3-D RMSE, mm</text>'
-    )
-    parts.append(
-        f'<text x="{(w + left) / 2}" y="{h - 10}" text-anchor="middle">height above the crest, m</text>'
-    )
-    for n, c in zip(names, colours, strict=True):
-        pts = [px(x, y) for x, y in series[n]]
-        path_d = " ".join(f"{a:.1f},{b:.1f}" for a, b in pts)
-        parts.append(f'<polyline points="{path_d}" fill="none" stroke="{c}" stroke-width="2"/>')
-        parts += [f'<circle cx="{a:.1f}" cy="{b:.1f}" r="3" fill="{c}"/>' for a, b in pts]
-    for i, (n, c) in enumerate(zip(names, colours, strict=True)):
-        parts.append(f'<rect x="{left + 10}" y="{top + 8 + 16 * i}" width="12" height="4" fill="{c}"/>')
-        parts.append(f'<text x="{left + 28}" y="{top + 13 + 16 * i}">{n}</text>')
-    parts.append("</svg>")
-    path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text("\n".join(parts) + "\n")
 
 
 FloatArray = NDArray[np.float64]
@@ -185,8 +101,7 @@ def gnss_draws(
     true_c: dict[str, FloatArray],
     truth: Any,
     sensors: SensorParams,
-    local: FloatArray,
-    geodetic: tuple[FloatArray, FloatArray, FloatArray],
+    volume: VolumePoints,
     draws: int,
 ) -> dict[str, Any]:
     """The fits on the true camera centres over many draws of the twin's own GNSS noise.
@@ -210,9 +125,9 @@ def gnss_draws(
         _, geo = survey_gcps(centres, truth, sensors, np.random.default_rng(1000 + k))
         pairs = ControlPairs.from_arrays(names, geo[:, 0], geo[:, 1], geo[:, 2], centres)
         for m, tp in models.items():
-            err = fit_transform(pairs, truth.projection, tp).transform.forward(*geodetic) - local
-            planar[m].append(float(np.sqrt((err[:, 0] ** 2 + err[:, 1] ** 2).mean())))
-            vertical[m].append(float(np.sqrt((err[:, 2] ** 2).mean())))
+            acc = accuracy_by_height(fit_transform(pairs, truth.projection, tp).transform, volume, ())
+            planar[m].append(acc["rmse_planar_m"])
+            vertical[m].append(acc["rmse_vertical_m"])
     v2, v0 = np.array(vertical["four_param_h2"]), np.array(vertical["fixed_anomaly"])
     return {
         "draws": draws,
@@ -253,10 +168,11 @@ def main() -> None:
     ap.add_argument("--draws", type=int, default=50, help="GNSS noise draws on the true camera centres")
     args = ap.parse_args()
     params: Params = load_params(args.params)
-    twin = args.twin
-    epoch = twin / "epochs" / (args.epoch or sorted(p.name for p in (twin / "epochs").iterdir())[0])
-    images = epoch / "rgb"
-    truth, _, _ = read_transform(twin / "truth" / "transform.json")
+    twin = DamData(args.twin)
+    epoch = twin.epoch(args.epoch or twin.epoch_ids()[0])
+    images = epoch.rgb
+    truth, _, _ = read_transform(twin.truth.transform)
+    synth = twin_params(twin.path)
     projection: Projection = truth.projection
     timings: dict[str, float] = {}
 
@@ -270,10 +186,9 @@ def main() -> None:
         # a reconstruction kept by an earlier run of the same twin, or a new one
         model = load_model(work) if reused else reconstruct(inputs, work, params.sfm, offset_m=offset)
         timings["sfm_reused" if reused else "sfm_s"] = time.perf_counter() - t1
-    control = read_gcp_table(twin / "gcps.csv")
+    control = read_gcp_table(twin.gcp_file)
+    names = marker_names(twin.gcp_file, control)
     control = [replace(g, role="check" if k % 4 == 3 else "control") for k, g in enumerate(control)]
-    with (twin / "gcps.csv").open() as fh:
-        names = {int(r["marker_id"]): r["name"] for r in csv.DictReader(fh)}
     t1 = time.perf_counter()
     observations, _ = detect_in_folder(sorted(images.glob("*.JPG")), names=names)
     geo = georeference(
@@ -283,21 +198,13 @@ def main() -> None:
     assert geo.registration is not None
     reg = geo.registration.report
 
-    true_c = true_centres(twin)
+    true_c = read_true_cameras(twin.truth.cameras)
 
     # check points over the flight volume
     c = np.array(list(true_c.values()))
-    crest_z = 300.0
-    rng = np.random.default_rng(0)
+    crest_z = DamGeometry.preset(synth.dam).crest_z_m
     n = args.points
-    local = np.column_stack(
-        [
-            rng.uniform(c[:, 0].min(), c[:, 0].max(), n),
-            rng.uniform(c[:, 1].min(), c[:, 1].max(), n),
-            rng.uniform(crest_z, c[:, 2].max(), n),
-        ]
-    )
-    lat, lon, h = truth.inverse(local)
+    volume = volume_points(truth, c, crest_z, n, np.random.default_rng(0))
 
     def evaluate(g: Georeference, names: tuple[str, ...] | None = None) -> dict[str, dict[str, Any]]:
         out = {}
@@ -310,7 +217,7 @@ def main() -> None:
                 "outliers": fit.report.outliers,
                 "height_order": fit.transform.parameters().get("anomaly_order"),
                 "height_order_loo_m": {str(k): v for k, v in fit.height_order_loo_m.items()},
-                **score(fit.transform, local, lat, lon, h, crest_z),
+                **accuracy_by_height(fit.transform, volume),
             }
         return out
 
@@ -335,17 +242,16 @@ def main() -> None:
             "fits": {k: {m: v[m] for m in ("rmse_planar_m", "rmse_vertical_m")} for k, v in fits0.items()},
         }
         print("about the vertical only:", ablation["camera_centre_error_m"], ablation["fits"])
-    with (twin / "truth" / "synth.json").open() as fh:
-        sensors = SynthParams.model_validate(json.load(fh)["params"]).sensors
-    draws = gnss_draws(true_c, truth, sensors, local, (lat, lon, h), args.draws)
+    draws = gnss_draws(true_c, truth, synth.sensors, volume, args.draws)
     print("true cameras over GNSS draws:", draws["fits"], draws["share_h2_beats_fixed_anomaly_vertical"])
-    write_fig5(results, args.fig or args.out.with_name("fig5_error_by_height.svg"))
+    fig5 = {k: results[k] for k in FIT_COLOURS}
+    error_by_height(fig5, (args.fig or args.out.with_name("fig5_error_by_height")).with_suffix(""))
     uav = results["uav_four_param_h2"]
     doc = {
         "benchmark": "sfm_transform_accuracy",
         "machine": machine(),
-        "twin": str(twin),
-        "epoch": epoch.name,
+        "twin": str(twin.path),
+        "epoch": epoch.id,
         "images": len(table.records) + len(table.skipped),
         "registered": len(geo.model.views),
         "registered_fraction": len(geo.model.views) / max(1, len(table.records) + len(table.skipped)),

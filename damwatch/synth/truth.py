@@ -8,7 +8,9 @@ any polynomial, so that fitted models are tested honestly.
 
 from __future__ import annotations
 
+import csv
 import math
+from pathlib import Path
 
 import numpy as np
 from numpy.typing import NDArray
@@ -17,7 +19,14 @@ from damwatch.params import SiteParams
 from damwatch.projection import Projection
 from damwatch.transform.models import AnomalySurface, PlaneAnomalyTransform
 
-__all__ = ["WAVE_AZIMUTH_DEG", "check_points", "site_projection", "site_transform", "true_transform"]
+__all__ = [
+    "WAVE_AZIMUTH_DEG",
+    "check_points",
+    "read_true_cameras",
+    "site_projection",
+    "site_transform",
+    "true_transform",
+]
 
 FloatArray = NDArray[np.float64]
 
@@ -117,3 +126,9 @@ def check_points(
     )
     lat, lon, h = truth.inverse(local)
     return local, lat, lon, h
+
+
+def read_true_cameras(path: Path) -> dict[str, FloatArray]:
+    """A twin's true camera centres (``truth/cameras.csv``): image file name → local X, Y, Z, metres."""
+    with path.open(newline="", encoding="utf-8") as fh:
+        return {Path(r["image"]).name: np.array([float(r[k]) for k in "XYZ"]) for r in csv.DictReader(fh)}
