@@ -29,6 +29,7 @@ import pandas as pd
 from _common import machine, write_result
 
 from damwatch.damconfig import load_dam_config
+from damwatch.dataset import DamData, SfmOutputs
 from damwatch.fence.zones import Fence
 from damwatch.params import Params, load_params
 from damwatch.synth.remeasure import remeasurement_report
@@ -52,7 +53,7 @@ os.environ.setdefault("PREFECT_SERVER_ANALYTICS_ENABLED", "false")
 
 def _twin(work: Path, dam: str, params: Params) -> Path:
     folder = work / f"{dam}-small"
-    if not (folder / "truth" / "synth.json").is_file():
+    if not DamData(folder).truth.synth.is_file():
         write_twin(
             folder, params.synth.model_copy(update={"dam": dam, "profile": "small", "epochs": 1, "seed": 1})
         )
@@ -61,8 +62,9 @@ def _twin(work: Path, dam: str, params: Params) -> Path:
 
 def _fence_check(twin: Path, out: Path) -> dict[str, Any]:
     """Seeded people against the alerts: by their true zone, were they alerted?"""
-    fence = Fence.from_zones(load_dam_config(twin / "dam.yaml").fence_zones)
-    people = pd.read_csv(twin / "truth" / "targets.csv").query("kind == 'person'")
+    dam = DamData(twin)
+    fence = Fence.from_zones(load_dam_config(dam.dam_config).fence_zones)
+    people = pd.read_csv(dam.truth.targets).query("kind == 'person'")
     rules = dict(zip(people["id"], fence.locate(people[["X", "Y", "Z"]].to_numpy()).rule, strict=True))
     owners = label_owners(twin)
     targets = pd.read_csv(out / "targets.csv", dtype={"epoch": str})
@@ -108,13 +110,14 @@ def run_dam(dam: str, work: Path, params: Params, per_gcp: int) -> dict[str, Any
     from flows.sfm import sfm_flow
 
     twin = _twin(work, dam, params)
-    epoch = next(iter(sorted((twin / "epochs").iterdir())))
-    sfm_out = work / f"{dam}-sfm"
+    data = DamData(twin)
+    epoch = data.epoch(data.epoch_ids()[0]).path
+    sfm_out = SfmOutputs(work / f"{dam}-sfm")
     t0 = time.perf_counter()
-    if not (sfm_out / "transform.json").is_file():
-        sfm_flow(epoch, twin / "dam.yaml", sfm_out, params)
+    if not sfm_out.transform.is_file():
+        sfm_flow(epoch, data.dam_config, sfm_out.path, params)
     sfm_s = time.perf_counter() - t0
-    fitted, _, doc = read_transform(sfm_out / "transform.json")
+    fitted, _, doc = read_transform(sfm_out.transform)
     t0 = time.perf_counter()
     rem = remeasurement_report(
         twin,
@@ -127,14 +130,14 @@ def run_dam(dam: str, work: Path, params: Params, per_gcp: int) -> dict[str, Any
     rem_s = time.perf_counter() - t0
     loc_out = work / f"{dam}-localise"
     t0 = time.perf_counter()
-    summary = localise_flow(epoch, twin / "dam.yaml", sfm_out / "transform.json", loc_out, params)
+    summary = localise_flow(epoch, data.dam_config, sfm_out.transform, loc_out, params)
     loc_s = time.perf_counter() - t0
     return {
         "twin": str(twin),
         "transform": {
             "model": doc["model"],
             "height_order": doc["parameters"].get("anomaly_order"),
-            "file": str(sfm_out / "transform.json"),
+            "file": str(sfm_out.transform),
         },
         "remeasure": rem,
         "fence": _fence_check(twin, loc_out),

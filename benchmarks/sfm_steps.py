@@ -30,6 +30,7 @@ import yaml
 from _common import machine, write_result
 
 from damwatch.camera import h20t_wide
+from damwatch.dataset import DamData
 from damwatch.ingest import read_dji_metadata
 from damwatch.params import SfmParams
 from damwatch.projection import Projection
@@ -41,7 +42,7 @@ STEPS = ("screening", "extraction", "matching", "mapping", "alignment", "prior_b
 def ensure_twin(data: Path, profile: str, seed: int) -> Path:
     """The twin folder of a profile, written with the CLI if it is not there yet."""
     twin = data / profile
-    if (twin / "truth" / "synth.json").is_file():
+    if DamData(twin).truth.synth.is_file():
         return twin
     print(f"writing the {profile} twin into {twin} (minutes for 'small')", flush=True)
     cmd = [sys.executable, "-m", "flows.cli", "synth", "--profile", profile, "--seed", str(seed)]
@@ -51,11 +52,12 @@ def ensure_twin(data: Path, profile: str, seed: int) -> Path:
 
 def flight_inputs(twin: Path) -> tuple[list[ImageInput], np.ndarray, dict[str, np.ndarray], str]:
     """Images with priors (prior frame), the offset, true centres (prior frame), the epoch."""
-    synth = json.loads((twin / "truth" / "synth.json").read_text())
+    dam = DamData(twin)
+    synth = json.loads(dam.truth.synth.read_text())
     lever = np.asarray(synth["params"]["sensors"]["lever_arm_m"], dtype=float)
-    projection = Projection.from_spec(yaml.safe_load((twin / "dam.yaml").read_text())["projection"])
+    projection = Projection.from_spec(yaml.safe_load(dam.dam_config.read_text())["projection"])
     epoch = synth["epochs"][0]
-    paths = sorted((twin / "epochs" / epoch / "rgb").glob("*.JPG"))
+    paths = sorted(dam.epoch(epoch).rgb.glob("*.JPG"))
     meta = [read_dji_metadata(p) for p in paths]
     lat, lon = np.array([m.lat_deg for m in meta]), np.array([m.lon_deg for m in meta])
     e, n = projection.forward(lat, lon)
@@ -71,8 +73,9 @@ def flight_inputs(twin: Path) -> tuple[list[ImageInput], np.ndarray, dict[str, n
         if m.width is None or m.height is None:
             raise SystemExit(f"{p}: no image size in the JPEG")
         images.append(ImageInput(p, h20t_wide().scaled(m.width, m.height), c - offset))
-    with (twin / "truth" / "cameras.csv").open() as fh:
-        rows = [r for r in csv.DictReader(fh) if r["image"].startswith(f"epochs/{epoch}/rgb/")]
+    names = {dam.image_key(epoch, p.name) for p in paths}
+    with dam.truth.cameras.open() as fh:
+        rows = [r for r in csv.DictReader(fh) if r["image"] in names]
     te, tn = projection.forward([float(r["lat"]) for r in rows], [float(r["lon"]) for r in rows])
     truth = {
         Path(r["image"]).name: np.array([te[k], tn[k], float(r["h"])]) - offset for k, r in enumerate(rows)

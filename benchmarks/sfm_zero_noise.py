@@ -22,24 +22,27 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from _common import centre_errors, machine, true_centres, write_result
+from _common import centre_errors, machine, write_result
 
+from damwatch.dataset import DamData, EpochData, SfmOutputs
 from damwatch.ingest.cameras import read_cameras
 from damwatch.params import Params, SensorParams, load_params
 from damwatch.sfm.gcps import read_gcp_table
+from damwatch.sfm.observations import gcp_observations, marker_names
+from damwatch.synth.truth import read_true_cameras
 from damwatch.synth.twin import write_twin
 
 os.environ.setdefault("PREFECT_HOME", tempfile.mkdtemp(prefix="damwatch-prefect-"))
 os.environ.setdefault("PREFECT_SERVER_ANALYTICS_ENABLED", "false")
 
 
-def camera_errors(twin: Path, out: Path) -> dict[str, Any]:
+def camera_errors(twin: DamData, out: SfmOutputs) -> dict[str, Any]:
     """Registered camera centres (control_pairs.csv) against the true ones, metres."""
-    with (out / "control_pairs.csv").open() as fh:
+    with out.control_pairs.open() as fh:
         rows = list(csv.DictReader(fh))
     centres = np.array([[float(r[k]) for k in "XYZ"] for r in rows])
-    truth = true_centres(twin)
-    reg = json.loads((out / "registration.json").read_text())
+    truth = read_true_cameras(twin.truth.cameras)
+    reg = json.loads(out.registration.read_text())
     return centre_errors([r["name"] for r in rows], centres, truth) | {
         "images": len(truth),
         "registration_mode": reg.get("registration_mode"),
@@ -49,18 +52,15 @@ def camera_errors(twin: Path, out: Path) -> dict[str, Any]:
     }
 
 
-def target_centring(twin: Path, epoch: Path) -> dict[str, Any]:
+def target_centring(twin: DamData, epoch: EpochData) -> dict[str, Any]:
     """The coded targets found in the images against their exact projections (gcp_list.txt), pixels."""
-    from flows.sfm import gcp_observations, marker_names
-
-    images = epoch / "rgb"
-    table = read_cameras(images)
-    names = marker_names(twin / "gcps.csv", read_gcp_table(twin / "gcps.csv"))
+    table = read_cameras(epoch.images())
+    names = marker_names(twin.gcp_file, read_gcp_table(twin.gcp_file))
+    options = {"pixel_origin": "pixel_center", "max_distance_m": 5000.0}
     exact = {
-        (o.image, o.gcp): (o.u_px, o.v_px)
-        for o in gcp_observations("odm", epoch, images, table, names, "pixel_center", 5000.0)
+        (o.image, o.gcp): (o.u_px, o.v_px) for o in gcp_observations("odm", epoch, table, names, **options)
     }
-    found = gcp_observations("detect", epoch, images, table, names, "pixel_center", 5000.0)
+    found = gcp_observations("detect", epoch, table, names, **options)
     matched = [(o, exact[(o.image, o.gcp)]) for o in found if (o.image, o.gcp) in exact]
     d = np.array([[o.u_px - u, o.v_px - v] for o, (u, v) in matched])
     return {
@@ -84,22 +84,22 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=1)
     args = ap.parse_args()
     base: Params = load_params(args.params)
-    twin = args.work / f"exact-{args.profile}-{args.seed}"
-    if not (twin / "truth" / "synth.json").is_file():
+    twin = DamData(args.work / f"exact-{args.profile}-{args.seed}")
+    if not twin.truth.synth.is_file():
         write_twin(
-            twin,
+            twin.path,
             base.synth.model_copy(
                 update={"profile": args.profile, "seed": args.seed, "sensors": SensorParams().exact()}
             ),
         )
-    epoch = next(iter(sorted((twin / "epochs").iterdir())))
+    epoch = twin.epoch(twin.epoch_ids()[0])
     results = {}
     for source in ("odm", "detect"):
         reg = base.sfm.registration.model_copy(update={"observations": source})
         params = base.model_copy(update={"sfm": base.sfm.model_copy(update={"registration": reg})})
-        out = args.work / f"out-{args.profile}-{source}"
+        out = SfmOutputs(args.work / f"out-{args.profile}-{source}")
         t0 = time.perf_counter()
-        sfm_flow(epoch, twin / "dam.yaml", out, params)
+        sfm_flow(epoch.path, twin.dam_config, out.path, params)
         results[source] = camera_errors(twin, out) | {"seconds": round(time.perf_counter() - t0, 1)}
         print(source, {k: results[source][k] for k in ("rmse_3d_m", "max_3d_m", "share_below_1cm")})
     doc = {

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -25,9 +26,10 @@ from damwatch.camera import body_axes
 from damwatch.ingest.dji import ImageRecord
 from damwatch.projection import Projection, enu_basis
 from damwatch.sfm.model import SfmModel
+from damwatch.transform.models import PlaneAnomalyTransform, transform_from_dict
 from damwatch.transform.pairs import ControlPairs
 
-__all__ = ["LeverArmEstimate", "camera_geodetic", "control_pairs", "lever_arm_residual"]
+__all__ = ["LeverArmEstimate", "camera_geodetic", "control_pairs", "lever_arm_residual", "systematic_offset"]
 
 FloatArray = NDArray[np.float64]
 
@@ -167,3 +169,51 @@ def lever_arm_residual(residuals_m: FloatArray, headings_local_deg: FloatArray) 
             std[:2] = np.sqrt(np.diag(cov)[3:5])
         body[2] = 0.0
     return LeverArmEstimate(body, std, r.mean(axis=0) if n else np.full(3, np.nan))
+
+
+def systematic_offset(
+    fit: dict[str, Any], headings_deg: dict[str, float | None], pairs: ControlPairs
+) -> dict[str, Any]:
+    """The fitted pairs' mean residual (the paper's D_X, D_Y) and any lever arm left in them.
+
+    Parameters
+    ----------
+    fit
+        The UAV-based ``transform.json`` document (its residual report lists each pair).
+    headings_deg
+        Image name → aircraft heading (``FlightYawDegree``, from true north), degrees.
+    pairs
+        The control pairs the fit was made from.
+
+    Returns
+    -------
+    dict
+        ``mean_residual_m``, ``uncorrected_lever_arm_body_m`` and its ``…_std_m`` (local
+        metres; ``None`` where not determinable), or empty when the fit is not a
+        plane + anomaly model or no control pair has a heading.
+    """
+    fitted = transform_from_dict(fit)
+    where = {
+        str(n): (float(a), float(b)) for n, a, b in zip(pairs.name, pairs.lat_deg, pairs.lon_deg, strict=True)
+    }
+    pts = [
+        pt
+        for pt in fit["report"]["points"]
+        if pt["status"] == "control" and headings_deg.get(pt["name"]) is not None
+    ]
+    if not pts or not isinstance(fitted, PlaneAnomalyTransform):
+        return {}
+    residuals = np.array([[pt["dX_m"], pt["dY_m"], pt["dZ_m"]] for pt in pts])
+    lat = np.array([where[pt["name"]][0] for pt in pts])
+    lon = np.array([where[pt["name"]][1] for pt in pts])
+    heading = np.array([float(headings_deg[pt["name"]]) for pt in pts])  # type: ignore[arg-type]
+    lever = lever_arm_residual(residuals, fitted.local_azimuth_deg(heading, lat, lon))
+
+    def clean(v: FloatArray) -> list[float | None]:
+        return [None if not np.isfinite(x) else float(x) for x in v]
+
+    return {
+        "mean_residual_m": clean(lever.mean_offset_m),
+        "uncorrected_lever_arm_body_m": clean(lever.body_m),
+        "uncorrected_lever_arm_std_m": clean(lever.std_m),
+    }
