@@ -107,7 +107,8 @@ transform:
   outlier_k: 3.5            # k-sigma deleted-residual test (planar with the same false-alarm rate)
   min_sigma_m: 0.002        # floor of the residual scale
   leave_one_out: true
-  select_height_order: true # choose the order ≤ height_order by leave-one-out vertical error
+  select_height_order: false # true: the order ≤ height_order with the least leave-one-out vertical error
+                            # (off: at the pairs' 15 mm noise it picks order 0, worse over the volume)
   max_condition: 1.0e+6     # above this the points cannot determine the model
 
 localise:                   # targets from pose + laser range (σ: DJI M300 RTK + H20T spec)

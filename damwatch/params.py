@@ -11,7 +11,7 @@ from pathlib import Path
 from typing import Any, Literal, Self
 
 import yaml
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+from pydantic import BaseModel, ConfigDict, Field, PrivateAttr, ValidationError, model_validator
 
 from damwatch.errors import ConfigError
 
@@ -579,6 +579,17 @@ class Params(_Section):
     localise: LocaliseParams = LocaliseParams()
     fence: FenceParams = FenceParams()
 
+    _source: str | None = PrivateAttr(default=None)
+
+    @property
+    def source(self) -> str | None:
+        """The file these values were read from (``None``: the built-in defaults)."""
+        return self._source
+
+    def provenance(self) -> dict[str, Any]:
+        """What an output JSON records of the run's settings: the file and every value."""
+        return {"params_file": self._source, "params": self.model_dump(mode="json")}
+
 
 def format_validation_error(exc: ValidationError, source: str) -> str:
     """One line per problem: ``source: key.path: message``."""
@@ -631,6 +642,8 @@ def load_params(path: str | Path | None) -> Params:
         return Params()
     data = read_yaml(path)
     try:
-        return Params.model_validate(data)
+        params = Params.model_validate(data)
     except ValidationError as exc:
         raise ConfigError(format_validation_error(exc, str(path))) from None
+    params._source = str(Path(path).resolve())
+    return params

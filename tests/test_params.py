@@ -21,7 +21,7 @@ def _yaml(tmp_path: Path, text: str, name: str = "params.yaml") -> Path:
 
 def test_the_repository_params_file_is_valid_and_complete() -> None:
     params = load_params(REPO / "params.yaml")
-    assert params == Params.model_validate(params.model_dump())
+    assert params.model_dump() == Params.model_validate(params.model_dump()).model_dump()
     # every field is written out, so that params.yaml documents every knob
     import yaml
 
@@ -122,3 +122,16 @@ def test_dam_config_tmerc_projection(tmp_path: Path) -> None:
 def test_dam_config_errors(tmp_path: Path, text: str, match: str) -> None:
     with pytest.raises(ConfigError, match=match):
         load_dam_config(_yaml(tmp_path, text, "dam.yaml"))
+
+
+def test_the_built_in_defaults_are_params_yaml() -> None:
+    """One truth: ``Params()`` (what the library and tests use) is what ``params.yaml`` says."""
+    assert load_params(REPO / "params.yaml").model_dump() == Params().model_dump()
+
+
+def test_loaded_params_remember_their_file(tmp_path: Path) -> None:
+    path = _yaml(tmp_path, "transform:\n  height_order: 1\n")
+    record = load_params(path).provenance()
+    assert record["params_file"] == str(path.resolve())
+    assert record["params"]["transform"]["height_order"] == 1
+    assert Params().provenance()["params_file"] is None
