@@ -10,11 +10,14 @@ from __future__ import annotations
 import logging
 import os
 import sys
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Annotated, Any
 
 import typer
 
+from damwatch.dataset import LOG_NAME
 from damwatch.errors import DamwatchError
 
 app = typer.Typer(
@@ -36,6 +39,26 @@ ParamsOpt = Annotated[
     Path | None,
     typer.Option("--params", help="params.yaml (default: ./params.yaml when it exists)."),
 ]
+VerboseOpt = Annotated[
+    bool,
+    typer.Option(
+        "--verbose", "-v", help="Show every log line live (COLMAP's, Prefect's) instead of progress."
+    ),
+]
+
+
+@contextmanager
+def _long_run(log_dir: Path | None, verbose: bool, *, prefect: bool = True) -> Iterator[Any]:
+    """Progress on the terminal, the full log in ``log_dir/damwatch.log``, a Prefect server ready."""
+    from flows.console import run_console
+    from flows.prefect_server import prefect_server
+
+    with run_console(log_dir / LOG_NAME if log_dir is not None else None, verbose=verbose) as run:
+        if not prefect:
+            yield run
+            return
+        with prefect_server(say=run.console.print):
+            yield run
 
 
 def _params(path: Path | None) -> Any:
@@ -155,11 +178,14 @@ def flow_fit_transform(
         str | None, typer.Option("--epoch", help="Epoch id (default: the pairs file's stem).")
     ] = None,
     params_file: ParamsOpt = None,
+    verbose: VerboseOpt = False,
 ) -> None:
     """Run the fit-transform flow (cached by content) and record the residuals."""
     from flows.fit_transform import fit_transform_flow
 
-    res = fit_transform_flow(dam, pairs, out, tables, _params(params_file).transform, epoch)
+    params = _params(params_file)
+    with _long_run(out.parent, verbose):
+        res = fit_transform_flow(dam, pairs, out, tables, params.transform, epoch)
     typer.echo(f"{'cache hit' if res['cached'] else 'fitted'}: {res['transform']}; rows → {res['table']}")
 
 
@@ -197,12 +223,14 @@ def sfm(
         Path | None, typer.Option("--tables", help="Parquet tables root (default OUT/tables).")
     ] = None,
     params_file: ParamsOpt = None,
+    verbose: VerboseOpt = False,
 ) -> None:
     """Reconstruct an epoch with pycolmap, register it to the GCPs, fit both transformations."""
     from flows.sfm import sfm_flow
 
     params = _params(params_file)
-    res = sfm_flow(epoch, dam, out, params, gcps=gcps, tables=tables, use_gcps=not no_gcps)
+    with _long_run(out, verbose):
+        res = sfm_flow(epoch, dam, out, params, gcps=gcps, tables=tables, use_gcps=not no_gcps)
     for reason in res["skipped"]:
         typer.echo(f"skipped: {reason}", err=True)
     cached = " (cached)" if res["sfm_cached"] else ""
@@ -211,6 +239,9 @@ def sfm(
     for key in ("transform", "transform_gcp"):
         if key in res:
             typer.echo(f"{key.replace('_', ' ')} → {res[key]}")
+    if res.get("prior_warning"):
+        typer.echo(f"warning: {res['prior_warning']}")
+    typer.echo(f"full log → {out / LOG_NAME}")
 
 
 @app.command("localise")
@@ -230,6 +261,7 @@ def localise(
         Path | None, typer.Option("--tables", help="Parquet tables root (default OUT/tables).")
     ] = None,
     params_file: ParamsOpt = None,
+    verbose: VerboseOpt = False,
 ) -> None:
     """Locate a flight's laser shots and detections in the dam frame; raise the fence's alerts."""
     from damwatch.damconfig import load_dam_config
@@ -243,9 +275,9 @@ def localise(
         raise DamwatchError(f"{surface}: no such file (--surface: a scan, an SfM cloud or a mesh)")
     load_dam_config(dam)  # the user's files first: a mistake there needs no flow run
     read_transform(transform)
-    res = localise_flow(
-        epoch, dam, transform, out, _params(params_file), labels=labels, surface=surface, tables=tables
-    )
+    params = _params(params_file)
+    with _long_run(out, verbose):
+        res = localise_flow(epoch, dam, transform, out, params, labels=labels, surface=surface, tables=tables)
     for u in res["unlocated"]:
         typer.echo(f"not located: {u['image']} {u['item']}: {u['reason']}", err=True)
     for name, reason in res["put_aside"].items():
@@ -264,6 +296,7 @@ def localise(
             f"fence: {f['alerts']} alerts, {f['dwell_records']} dwell records, "
             f"{f['hotspot_cells']} hotspot cells"
         )
+    typer.echo(f"full log → {out / LOG_NAME}")
 
 
 @app.command("fence")
@@ -389,17 +422,22 @@ def synth(
     seed: Annotated[int | None, typer.Option("--seed", help="Overrides synth.seed.")] = None,
     images: Annotated[int, typer.Option("--images", help="detector mode: number of images.")] = 200,
     imgsz: Annotated[int, typer.Option("--imgsz", help="detector mode: image size, pixels.")] = 640,
-    quiet: Annotated[bool, typer.Option("--quiet", help="No line per image.")] = False,
+    quiet: Annotated[bool, typer.Option("--quiet", help="No progress display.")] = False,
+    verbose: VerboseOpt = False,
     params_file: ParamsOpt = None,
 ) -> None:
     """Make synthetic inputs with known truth (the digital twin)."""
     options = {"dam": dam, "profile": profile, "image_width": image_width, "epochs": epochs, "seed": seed}
     sp = _with_options(_params(params_file).synth, **options)
-    log = None if quiet else typer.echo
+    log = typer.echo if verbose else None
     if mode == "twin":
         from damwatch.synth.twin import write_twin
 
-        summary = write_twin(out, sp, log=log)
+        if quiet:
+            summary = write_twin(out, sp, log=log)
+        else:
+            with _long_run(None, verbose, prefect=False):
+                summary = write_twin(out, sp, log=log)
         typer.echo(
             f"twin {sp.dam}/{sp.profile} seed {sp.seed}: {len(summary['epochs'])} epoch(s) × "
             f"{summary['images_per_epoch']} images, {summary['people_boxes']} person boxes, "
@@ -427,11 +465,20 @@ def demo(
         "demo-out"
     ),
     params_file: ParamsOpt = None,
+    verbose: VerboseOpt = False,
 ) -> None:
-    """Run the main job on the digital twin (now: the transform fit on known truth)."""
+    """Run the main job on the digital twin: a twin flight, SfM and registration, both
+    transformations against the truth (paper Fig. 5), localisation, the fence and the
+    remeasurement protocol."""
+    from damwatch.dataset import DemoOutputs
     from flows.demo import run_demo
 
-    typer.echo(run_demo(out, _params(params_file)))
+    params = _params(params_file)
+    outputs = DemoOutputs(out)
+    with _long_run(out, verbose):
+        lines = run_demo(outputs, params)
+    typer.echo("\n".join(lines))
+    typer.echo(f"outputs in {out}; full log → {outputs.log}")
 
 
 class _NoTracebackForUserErrors(logging.Filter):

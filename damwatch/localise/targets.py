@@ -41,6 +41,7 @@ from damwatch.localise.locate import (
 )
 from damwatch.localise.surface import Surface
 from damwatch.params import LocaliseParams
+from damwatch.progress import advance
 from damwatch.transform.models import Transform
 
 __all__ = ["TARGET_COLUMNS", "LocaliseResult", "Unlocated", "foot_pixel", "localise_flight"]
@@ -160,7 +161,8 @@ def localise_flight(
     unlocated: list[Unlocated] = []
     no_range: list[str] = []
     used = 0
-    for record in records:
+    for k, record in enumerate(records):
+        advance("localise", k + 1, len(records))
         name = record.path.name
         try:
             g = capture_geometry(

@@ -41,6 +41,7 @@ from pyproj.exceptions import CRSError, ProjError
 
 from damwatch.errors import DamwatchError, InputFileError, ProjectionError
 from damwatch.ingest.dji import jpeg_layout
+from damwatch.progress import advance
 
 __all__ = [
     "DEFAULT_MAX_PIXELS",
@@ -845,11 +846,12 @@ def detect_in_folder(
         files = [Path(x) for x in paths]
     observations: list[GcpObservation] = []
     skipped: list[Skipped] = []
-    for f in files:
+    for k, f in enumerate(files):
         try:
             observations += detect_markers(f, names=names, dictionary=dictionary, max_pixels=max_pixels)
         except DamwatchError as exc:
             skipped.append(Skipped(str(f), str(exc)))
+        advance("gcp targets", k + 1, len(files))
     return observations, skipped
 
 

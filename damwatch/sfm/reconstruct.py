@@ -79,6 +79,7 @@ from damwatch.camera import COLMAP_MODEL, CameraError, Intrinsics, Pose, project
 from damwatch.errors import DamwatchError, ImageMetadataError
 from damwatch.ingest.dji import IMAGE_SUFFIXES, jpeg_layout
 from damwatch.params import SfmParams
+from damwatch.progress import advance
 from damwatch.sfm.model import SfmModel, View
 from damwatch.transform.io import write_json_atomic
 
@@ -500,6 +501,7 @@ def _extract(good: Sequence[ImageInput], database: Path, run: _Run) -> dict[str,
         )
         pycolmap.set_random_seed(p.random_seed)
         run.log(f"sfm: extracting up to {p.max_num_features} SIFT features from {len(names)} image(s)")
+        advance("sfm: features", 0, len(names))
         pycolmap.extract_features(
             database,
             run.workdir / IMAGES_DIR,
@@ -565,6 +567,7 @@ def _match(
     verification.ransac.random_seed = p.random_seed
     pycolmap.set_random_seed(p.random_seed)
     run.log(f"sfm: {matcher} matching of {len(ids)} image(s)")
+    advance("sfm: matching", 0)  # COLMAP's log counts the blocks
     if matcher == "exhaustive":
         pycolmap.match_exhaustive(
             database, matching_options=options, verification_options=verification, device=pycolmap.Device.cpu
@@ -627,6 +630,7 @@ def _map(
     out.mkdir(parents=True, exist_ok=True)
     pycolmap.set_random_seed(p.random_seed)
     run.log("sfm: incremental mapping")
+    advance("sfm: mapping", 0, run.counts.get("images"))
     try:
         models = pycolmap.incremental_mapping(database, workdir / IMAGES_DIR, out, options)
     finally:

@@ -1,0 +1,118 @@
+"""The Prefect server the flows report to: the user's (``PREFECT_API_URL``) or a temporary local one.
+
+On a machine where Prefect has never run, its first temporary server must create and
+migrate a new SQLite database before it answers, which takes longer on two cores than
+Prefect's 20-second startup allowance, and the first run failed with a traceback. So the
+database is migrated here first when it does not exist yet (said on the terminal: it
+happens once), and the temporary server is started here with a generous allowance, for
+the whole command, and stopped when the command ends. A server that cannot be reached
+or started is one :class:`~damwatch.errors.DamwatchError` line saying what to do.
+
+Prefect keeps its state (the database, cached results) in ``PREFECT_HOME``, by default
+``~/.prefect``.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import os
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from pathlib import Path
+
+from damwatch.errors import DamwatchError
+
+__all__ = ["STARTUP_TIMEOUT_S", "prefect_home", "prefect_server"]
+
+STARTUP_TIMEOUT_S = 180
+"""How long the temporary server may take to answer, seconds (Prefect's own default is 20)."""
+
+
+def prefect_home() -> Path:
+    """Where Prefect keeps its state (``PREFECT_HOME``, default ``~/.prefect``)."""
+    from prefect.settings import PREFECT_HOME
+
+    return Path(PREFECT_HOME.value()).expanduser()
+
+
+def _sqlite_file() -> Path | None:
+    """The SQLite database file of the local server, or ``None`` for another database."""
+    from prefect.settings import PREFECT_API_DATABASE_CONNECTION_URL
+
+    url = str(PREFECT_API_DATABASE_CONNECTION_URL.value() or "")
+    prefix = "sqlite+aiosqlite:///"
+    return Path(url[len(prefix) :]).expanduser() if url.startswith(prefix) else None
+
+
+def _migrate() -> None:
+    from prefect.server.database.alembic_commands import alembic_upgrade
+    from prefect.utilities.asyncutils import run_sync_in_worker_thread
+
+    asyncio.run(run_sync_in_worker_thread(alembic_upgrade))
+
+
+def _check_reachable(url: str) -> None:
+    import httpx
+
+    try:
+        response = httpx.get(url.rstrip("/") + "/health", timeout=10)
+        response.raise_for_status()
+    except httpx.HTTPError as exc:
+        raise DamwatchError(
+            f"PREFECT_API_URL={url}: no Prefect server answers there ({type(exc).__name__}); "
+            "start it (`prefect server start`) or unset PREFECT_API_URL to use a temporary local one"
+        ) from None
+
+
+@contextmanager
+def prefect_server(say: Callable[[str], None] = lambda _line: None) -> Iterator[str]:
+    """Make sure the flows have a Prefect server for the duration of the block.
+
+    Parameters
+    ----------
+    say
+        Told, in one line each, what is being prepared (the first run's migration).
+
+    Yields
+    ------
+    str
+        The API URL in use.
+
+    Raises
+    ------
+    DamwatchError
+        If ``PREFECT_API_URL`` names a server that does not answer, or the temporary
+        server does not start within :data:`STARTUP_TIMEOUT_S`.
+    """
+    os.environ.setdefault("PREFECT_SERVER_ANALYTICS_ENABLED", "false")
+    from prefect.settings import PREFECT_API_URL
+
+    url = PREFECT_API_URL.value()
+    if url:
+        _check_reachable(str(url))
+        yield str(url)
+        return
+
+    database = _sqlite_file()
+    if database is not None and not database.exists():
+        say(f"first run: creating Prefect's database in {database.parent} (once, ~10–30 s)")
+        database.parent.mkdir(parents=True, exist_ok=True)
+        _migrate()
+
+    from prefect.server.api.server import SubprocessASGIServer
+
+    server = SubprocessASGIServer()
+    try:
+        server.start(timeout=STARTUP_TIMEOUT_S)
+    except RuntimeError as exc:
+        raise DamwatchError(
+            f"Prefect's temporary server did not start within {STARTUP_TIMEOUT_S} s "
+            f"({str(exc).splitlines()[0][:200]}); see the log file, or run a server "
+            "(`prefect server start`) and set PREFECT_API_URL"
+        ) from None
+    os.environ["PREFECT_API_URL"] = server.api_url
+    try:
+        yield server.api_url
+    finally:
+        del os.environ["PREFECT_API_URL"]
+        server.stop()
