@@ -12,7 +12,9 @@ Two steps, the paper's step 3:
    then data snooping with studentised deleted residuals (as :mod:`damwatch.transform.fit`
    does for the plane transforms): the worst control that fails the k-sigma test is left
    out, one at a time, and a left-out control that passes against the others comes back.
-   The final similarity is the least-squares (Umeyama) fit to the controls kept.
+   The final similarity is the least-squares (Umeyama) fit to the controls kept. The
+   similarity, σ₀, the test limits and the snooping loop are those of
+   :mod:`damwatch.adjustment`.
    Residuals of every GCP, leave-one-out residuals of the controls and the summaries come
    in the report form of :mod:`damwatch.transform.report`.
 
@@ -41,8 +43,18 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.optimize import least_squares
 from scipy.spatial.transform import Rotation
-from scipy.stats import chi2, norm
 
+from damwatch.adjustment import (
+    fit_similarity,
+    mahalanobis,
+    principal_spread,
+    redundancy_numbers,
+    robust_sigma,
+    scale_given_rotation,
+    sigma0_planar_vertical,
+    snoop,
+    snooping_limit,
+)
 from damwatch.camera import CameraError, Intrinsics, Pose, project
 from damwatch.errors import DegenerateGeometryError
 from damwatch.sfm.gcps import GcpObservation, GroundControl
@@ -63,7 +75,6 @@ __all__ = [
 FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
 
-_MAD = 1.482602218505602  # MAD → σ for a normal distribution
 _DUPLICATE_M = 1e-3
 
 
@@ -715,8 +726,9 @@ def register(
             if tested is not None:
                 loo[row_of[ctrl[j].name]] = tested[0]
     kept_names = {g.name for g, k in zip(ctrl, keep, strict=True) if k}
-    sigma0 = _sigma0(
-        residuals[np.array([g.name in kept_names for g in rows], dtype=bool)], final.jac.shape[1]
+    (s0p, _), (s0z, _) = sigma0_planar_vertical(
+        residuals[np.array([g.name in kept_names for g in rows], dtype=bool)],
+        redundancy_numbers(final.jac, final.prior).reshape(-1, 3),  # jac rows: X, Y, Z per control
     )
     pairs = ControlPairs.from_arrays(
         [g.name for g in rows],
@@ -733,7 +745,7 @@ def register(
         loo_residuals=loo,
         condition={"similarity": final.condition},
         n_params=int(final.jac.shape[1]),
-        sigma0_m=sigma0,
+        sigma0_m=(s0p, s0z),
         robust_sigma_m=robust,
     )
     return Registration(
@@ -755,11 +767,11 @@ def _check_control_geometry(ctrl: Sequence[GroundControl], dst: FloatArray, opt:
                 f"control GCPs {ctrl[a].name} and {ctrl[b].name} have the same local position "
                 f"{dst[a].round(3).tolist()}: one point measured twice? remove or correct one"
             )
-    s = np.linalg.svd(dst - dst.mean(axis=0), compute_uv=False)
+    s = principal_spread(dst)
     if s[1] <= opt.collinear_ratio * s[0]:
         raise DegenerateGeometryError(
-            f"the {len(ctrl)} control GCPs lie on a line (spread {s[0]:.3f} × {s[1]:.4f} m): a similarity "
-            "cannot fix the rotation about it; add a GCP off the line"
+            f"the {len(ctrl)} control GCPs lie on a line (RMS spread {s[0]:.3f} × {s[1]:.4f} m): "
+            "a similarity cannot fix the rotation about it; add a GCP off the line"
         )
 
 
@@ -810,18 +822,12 @@ def _fit(
     a, b = src - ms, dst - md
     if levelled:
         # rotation about Z from the plan coordinates; the scale from all three axes
-        h = b[:, :2].T @ a[:, :2]
-        kappa = math.atan2(h[1, 0] - h[0, 1], h[0, 0] + h[1, 1])
-        c, sn = math.cos(kappa), math.sin(kappa)
-        r = np.array([[c, -sn, 0.0], [sn, c, 0.0], [0.0, 0.0, 1.0]])
-        s = 1.0 if fixed_scale else float((b * (a @ r.T)).sum() / (a**2).sum())
+        r = np.eye(3)
+        r[:2, :2] = fit_similarity(a[:, :2], b[:, :2], with_scale=False).rotation
+        s = 1.0 if fixed_scale else scale_given_rotation(a, b, r)
     else:
-        u, sv, vt = np.linalg.svd(b.T @ a / len(src))
-        d = np.ones(3)
-        if np.linalg.det(u) * np.linalg.det(vt) < 0:
-            d[2] = -1.0
-        r = u @ np.diag(d) @ vt
-        s = 1.0 if fixed_scale else float((sv * d).sum() / (a**2).sum(axis=1).mean())
+        closed = fit_similarity(a, b, with_scale=not fixed_scale)
+        r, s = closed.rotation, closed.scale
     tilted = levelled and tilt_weight_m2 > 0
     shift = np.zeros(3)
     if tilted:
@@ -872,7 +878,7 @@ def _tilt_refine(
 
 
 def _spread_ok(p: FloatArray, ratio: float) -> bool:
-    s = np.linalg.svd(p - p.mean(axis=0), compute_uv=False)
+    s = principal_spread(p)
     return bool(s[0] > 0 and s[1] > ratio * s[0])
 
 
@@ -952,24 +958,9 @@ def _ransac(pb: _Problem) -> tuple[BoolArray, tuple[float, float]]:
         consensus[:] = False
         consensus[list(best_idx)] = True
     res = pb.fit(np.flatnonzero(consensus)).sim.apply(src) - dst
-    sp = max(_MAD * float(np.median(np.abs(res[:, :2]))), opt.local_sigma_m)
-    sz = max(_MAD * float(np.median(np.abs(res[:, 2]))), opt.local_sigma_m)
+    sp = robust_sigma(res[:, :2], opt.local_sigma_m)
+    sz = robust_sigma(res[:, 2], opt.local_sigma_m)
     return consensus, (sp, sz)
-
-
-def _limit(k: float, dof: int) -> float:
-    """√χ² quantile with the false-alarm rate of a two-sided 1-D k-sigma test."""
-    return math.sqrt(float(chi2.ppf(1.0 - 2.0 * float(norm.sf(k)), dof)))
-
-
-def _sigma0(res: FloatArray, n_params: int = 7) -> tuple[float, float]:
-    """A-posteriori (planar component, vertical) σ of the fit, metres; NaN without redundancy."""
-    dof = 3 * len(res) - n_params
-    if dof <= 0:
-        return math.nan, math.nan
-    sp = math.sqrt(float((res[:, :2] ** 2).sum()) / (dof * 2 / 3))
-    sz = math.sqrt(float((res[:, 2] ** 2).sum()) / (dof / 3))
-    return sp, sz
 
 
 def _deleted(pb: _Problem, fit_idx: NDArray[np.intp], j: int) -> tuple[FloatArray, float] | None:
@@ -978,9 +969,11 @@ def _deleted(pb: _Problem, fit_idx: NDArray[np.intp], j: int) -> tuple[FloatArra
     The residual's covariance is the point's noise (its triangulation covariance in the
     local frame plus ``local_sigma_m``², times the variance factor of the fit when that
     exceeds 1) plus the fit's own uncertainty at the point (sandwich covariance of the
-    unweighted least-squares parameters). The statistic is the residual's Mahalanobis
-    length over the χ²₃ limit, so that > 1 rejects the point. ``None`` when the others
-    cannot determine a similarity.
+    unweighted least-squares parameters). The variance factor's degrees of freedom are
+    the redundancy of the fit's observations (:func:`damwatch.adjustment.redundancy_numbers`:
+    ``3m − k`` without a level prior, a little more with one). The statistic is the
+    residual's Mahalanobis length over the χ²₃ limit (σ a priori: Baarda's test), so that
+    > 1 rejects the point. ``None`` when the others cannot determine a similarity.
     """
     src, dst, opt = pb.src, pb.dst, pb.opt
     if len(fit_idx) < 3 or not (
@@ -990,9 +983,9 @@ def _deleted(pb: _Problem, fit_idx: NDArray[np.intp], j: int) -> tuple[FloatArra
     fit = pb.fit(fit_idx)
     noise = pb.noise(fit, fit_idx)  # (m, 3, 3)
     r = fit.sim.apply(src[fit_idx]) - dst[fit_idx]
-    dof = 3 * len(fit_idx) - fit.jac.shape[1]
+    dof = float(redundancy_numbers(fit.jac, fit.prior).sum())
     chi = float(np.einsum("ni,ni->", r, np.linalg.solve(noise, r[:, :, None])[:, :, 0]))
-    factor = max(1.0, chi / dof) if dof > 0 else 1.0
+    factor = max(1.0, chi / dof) if dof > 1e-9 else 1.0
     a = np.linalg.pinv(fit.jac.T @ fit.jac + fit.prior)
     blocks = fit.jac.reshape(len(fit_idx), 3, fit.jac.shape[1])
     # the level prior's pseudo-observation has the variance σ_point² = tilt_weight · σ_level²
@@ -1001,38 +994,17 @@ def _deleted(pb: _Problem, fit_idx: NDArray[np.intp], j: int) -> tuple[FloatArra
     jx = fit.point_jac(src[j])
     cov = jx @ a @ b @ a @ jx.T + pb.noise(fit, j) * factor
     e = fit.sim.apply(src[j][None, :])[0] - dst[j]
-    t = math.sqrt(float(e @ np.linalg.solve(cov, e)))
-    return e, t / _limit(opt.outlier_k, 3)
+    return e, mahalanobis(e, cov) / snooping_limit(opt.outlier_k, 3)
 
 
 def _snoop(pb: _Problem, start: BoolArray) -> BoolArray:
     """Data snooping from the RANSAC consensus: drop the worst failing control, re-admit passing ones."""
-    keep = start.copy()
-    for _ in range(4 * len(pb.src)):
-        changed = False
-        while keep.sum() > 3:
-            idx = np.flatnonzero(keep)
-            stats = []
-            for j in idx:
-                t = _deleted(pb, np.setdiff1d(idx, [j]), int(j))
-                stats.append(t[1] if t is not None else 0.0)
-            worst = int(np.argmax(stats))
-            if stats[worst] <= 1.0:
-                break
-            keep[idx[worst]] = False
-            changed = True
-        idx = np.flatnonzero(keep)
-        back = []
-        for j in np.flatnonzero(~keep):
-            t = _deleted(pb, idx, int(j))
-            if t is not None and t[1] <= 1.0:
-                back.append((t[1], int(j)))
-        if back:
-            keep[min(back)[1]] = True
-            changed = True
-        if not changed:
-            break
-    return keep
+
+    def statistic(fit_idx: NDArray[np.intp], j: int) -> float | None:
+        tested = _deleted(pb, fit_idx, j)
+        return None if tested is None else tested[1]
+
+    return snoop(len(pb.src), statistic, min_kept=3, keep=start, readmit=True)
 
 
 # ============================================================================ helpers

@@ -1,10 +1,14 @@
 """Least-squares fitting of the transformation models from control pairs.
 
-The fit runs in two passes: a robust pass (Huber or soft-L1, scipy) finds the
-outliers, then an ordinary least-squares pass on the remaining control pairs gives the
-parameters. Check pairs are never fitted. Optionally every control pair is also scored
-leave-one-out. Degenerate configurations are refused before fitting, with a message
-that says what to change.
+The fit runs in two passes: a robust pass (Huber or soft-L1, scipy) ranks the control
+pairs, data snooping on their deleted residuals finds the outliers, then an ordinary
+least-squares pass on the remaining control pairs gives the parameters. Check pairs are
+never fitted. Optionally every control pair is also scored leave-one-out. Degenerate
+configurations are refused before fitting, with a message that says what to change.
+
+The adjustment statistics — the closed-form similarity that starts the fits, redundancy
+numbers and σ₀, the test limits, the snooping loop, closed-form leave-one-out — are
+those of :mod:`damwatch.adjustment`, shared with :mod:`damwatch.sfm.register`.
 """
 
 from __future__ import annotations
@@ -17,8 +21,18 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.optimize import least_squares
 from scipy.spatial.transform import Rotation
-from scipy.stats import chi2, norm
 
+from damwatch.adjustment import (
+    deleted_residuals,
+    fit_similarity,
+    mahalanobis,
+    principal_spread,
+    redundancy_numbers,
+    robust_sigma,
+    sigma0_planar_vertical,
+    snoop,
+    snooping_limit,
+)
 from damwatch.errors import DegenerateGeometryError
 from damwatch.params import TransformParams
 from damwatch.projection import Projection
@@ -141,6 +155,7 @@ class _Fitted:
     condition: dict[str, float]
     n_params: int
     precision: TransformPrecision
+    redundancy: FloatArray  # (n, 3) redundancy numbers of each pair's X, Y, Z residual
 
 
 # ============================================================================ counting
@@ -168,8 +183,7 @@ def _describe(params: TransformParams) -> str:
 # ============================================================================ geometry checks
 def _spread(xy: FloatArray) -> tuple[float, float]:
     """Standard deviations along the major and minor axes of 2-D points, metres."""
-    c = xy - xy.mean(axis=0)
-    s = np.linalg.svd(c / math.sqrt(max(len(xy), 1)), compute_uv=False)
+    s = principal_spread(xy)
     return float(s[0]), float(s[1]) if len(s) > 1 else 0.0
 
 
@@ -217,19 +231,6 @@ def _supported_order(xy: FloatArray, max_condition: float, up_to: int) -> int:
 
 
 # ============================================================================ model fitters
-def _procrustes(src: FloatArray, dst: FloatArray, allow_mirror: bool) -> tuple[FloatArray, float, bool]:
-    """Rotation, scale and reflection flag that best map centred ``src`` onto ``dst`` (Umeyama)."""
-    h = dst.T @ src
-    u, s, vt = np.linalg.svd(h)
-    d = np.ones(len(s))
-    mirror = bool(np.linalg.det(u @ vt) < 0)
-    if mirror and not allow_mirror:
-        d[-1] = -1.0
-    r: FloatArray = u @ np.diag(d) @ vt
-    scale = float((s * d).sum() / (src**2).sum())
-    return r, scale, mirror and allow_mirror
-
-
 def _lsq(
     fun: Callable[[FloatArray], FloatArray], x0: FloatArray, loss: str, f_scale: float
 ) -> tuple[FloatArray, FloatArray]:
@@ -250,10 +251,11 @@ def _fit_plane_anomaly(
     dst = pairs.local_m[:, :2]
     c_src, c_dst = src.mean(axis=0), dst.mean(axis=0)
     s0, d0 = src - c_src, dst - c_dst
-    _, _, mirror = _procrustes(s0, d0, allow_mirror=True)
+    mirror = fit_similarity(s0, d0, allow_reflection=True).reflected
     if mirror:
         s0 = s0 * np.array([1.0, -1.0])
-    r0, scale0, _ = _procrustes(s0, d0, allow_mirror=False)
+    start = fit_similarity(s0, d0)
+    r0, scale0 = start.rotation, start.scale
     theta0 = math.atan2(r0[1, 0], r0[0, 0])
     radius = float(np.sqrt((s0**2).sum(axis=1).mean())) or 1.0
     n_plane = _n_plane(params)
@@ -312,11 +314,14 @@ def _fit_plane_anomaly(
     cov[:n_plane, :n_plane] = _unit_cov(jac)
     cov[n_plane:, n_plane:] = _unit_cov(design)
     blocks = np.array(["planar"] * n_plane + ["vertical"] * k)
+    # plane residuals are stacked (all X, then all Y); the height fit is a design of its own
+    redundancy = np.column_stack([redundancy_numbers(jac).reshape(2, -1).T, redundancy_numbers(design)])
     return _Fitted(
         build(q),
         {"plane": float(np.linalg.cond(jac)), "height": float(np.linalg.cond(design))},
         n_plane + k,
         TransformPrecision(build, q, cov, blocks, (math.nan, math.nan)),
+        redundancy,
     )
 
 
@@ -329,7 +334,8 @@ def _fit_helmert7(pairs: ControlPairs, projection: Projection, params: Transform
     dst = pairs.local_m
     c_src, c_dst = src.mean(axis=0), dst.mean(axis=0)
     s0, d0 = src - c_src, dst - c_dst
-    r0, scale0, _ = _procrustes(s0, d0, allow_mirror=False)
+    start = fit_similarity(s0, d0)
+    r0, scale0 = start.rotation, start.scale
     radius = float(np.sqrt((s0**2).sum(axis=1).mean())) or 1.0
     q0 = s0 @ r0.T  # rotate once; refine a small rotation on top
 
@@ -353,6 +359,7 @@ def _fit_helmert7(pairs: ControlPairs, projection: Projection, params: Transform
         {"helmert": float(np.linalg.cond(jac))},
         7,
         TransformPrecision(build, q, _unit_cov(jac), np.array(["3d"] * 7), (math.nan, math.nan)),
+        redundancy_numbers(jac).reshape(-1, 3),  # residuals stacked point by point
     )
 
 
@@ -365,34 +372,29 @@ _FITTERS: dict[str, Callable[[ControlPairs, Projection, TransformParams, str], _
 
 # ============================================================================ outliers
 def _robust_scales(res: FloatArray, min_sigma_m: float) -> tuple[float, float]:
-    mad = 1.482602218505602
-    sp = max(mad * float(np.median(np.abs(res[:, :2]))), min_sigma_m) if len(res) else min_sigma_m
-    sz = max(mad * float(np.median(np.abs(res[:, 2]))), min_sigma_m) if len(res) else min_sigma_m
-    return sp, sz
-
-
-def _planar_limit(k: float) -> float:
-    """√χ²₂ quantile with the false-alarm rate of a two-sided 1-D k-sigma test."""
-    return math.sqrt(float(chi2.ppf(1.0 - 2.0 * float(norm.sf(k)), 2)))
+    return robust_sigma(res[:, :2], min_sigma_m), robust_sigma(res[:, 2], min_sigma_m)
 
 
 def _deleted_residual(
     pairs: ControlPairs,
+    fit_idx: NDArray[np.intp],
     j: int,
     projection: Projection,
     params: TransformParams,
     fitter: Callable[[ControlPairs, Projection, TransformParams, str], _Fitted],
 ) -> tuple[FloatArray, float] | None:
-    """Residual of pair ``j`` predicted by a fit without it, and its test statistic.
+    """Residual of pair ``j`` predicted by a fit of the pairs ``fit_idx``, and its test statistic.
 
     The statistic is the larger of the planar and vertical studentised deleted
-    residuals, each divided by its k-sigma limit, so that > 1 rejects the pair. The
-    residual's variance is the noise (σ0 of the fit without the pair, floored) plus
-    the fit's own uncertainty at the pair. ``None`` when the other pairs cannot
+    residuals, each divided by its limit (:func:`damwatch.adjustment.snooping_limit`),
+    so that > 1 rejects the pair. The residual's variance is the noise (σ0 of the fit
+    without the pair) plus the fit's own uncertainty at the pair. With σ0 estimated the
+    limits are those of Student's t (vertical) and of 2·F(2, f) (planar), f the
+    redundancy of σ0's component; where σ0 is below ``min_sigma_m`` the floor is taken
+    as the known σ (normal and χ²₂ limits). ``None`` when the other pairs cannot
     determine the model.
     """
-    keep = np.delete(np.arange(len(pairs)), j)
-    sub = pairs.subset(keep)
+    sub = pairs.subset(fit_idx)
     if len(sub) < minimum_pairs(params):
         return None
     try:
@@ -403,14 +405,16 @@ def _deleted_residual(
     one = pairs.subset(np.array([j]))
     e = fitted.transform.forward(one.lat_deg, one.lon_deg, one.h_ellps_m)[0] - one.local_m[0]
     res = fitted.transform.forward(sub.lat_deg, sub.lon_deg, sub.h_ellps_m) - sub.local_m
-    s0p, s0z = _sigma0(res, fitted.precision.blocks)
-    s0p = max(s0p, params.min_sigma_m) if math.isfinite(s0p) else params.min_sigma_m
-    s0z = max(s0z, params.min_sigma_m) if math.isfinite(s0z) else params.min_sigma_m
+    (s0p, dof_p), (s0z, dof_z) = sigma0_planar_vertical(res, fitted.redundancy)
+    if not s0p > params.min_sigma_m:  # the floor (also for NaN): a known σ
+        s0p, dof_p = params.min_sigma_m, math.inf
+    if not s0z > params.min_sigma_m:
+        s0z, dof_z = params.min_sigma_m, math.inf
     cov = fitted.precision.point_cov(one.lat_deg, one.lon_deg, one.h_ellps_m, sigma_m=(s0p, s0z))[0]
-    cxy = cov[:2, :2] + np.eye(2) * s0p**2
-    t_planar = math.sqrt(float(e[:2] @ np.linalg.solve(cxy, e[:2])))
+    t_planar = mahalanobis(e[:2], cov[:2, :2] + np.eye(2) * s0p**2)
     t_vertical = abs(float(e[2])) / math.sqrt(float(cov[2, 2]) + s0z**2)
-    return e, max(t_planar / _planar_limit(params.outlier_k), t_vertical / params.outlier_k)
+    k = params.outlier_k
+    return e, max(t_planar / snooping_limit(k, 2, dof_p), t_vertical / snooping_limit(k, 1, dof_z))
 
 
 def _find_outliers(
@@ -423,33 +427,31 @@ def _find_outliers(
     """Data snooping: reject, one at a time, the worst pair that fails the deleted-residual test.
 
     A robust fit (``params.loss``) ranks the pairs; the few worst are tested with
-    studentised deleted residuals (Baarda/Pope-style, see :func:`_deleted_residual`);
-    the one with the largest statistic above 1 is removed and the search repeats.
-    Returns the outlier mask and the robust planar/vertical scales of the first pass.
+    studentised deleted residuals (see :func:`_deleted_residual`); the one with the
+    largest statistic above 1 is removed and the search repeats
+    (:func:`damwatch.adjustment.snoop`). Returns the outlier mask and the robust
+    planar/vertical scales of the first pass.
     """
     robust = fitter(control, projection, params, params.loss)
     res = robust.transform.forward(control.lat_deg, control.lon_deg, control.h_ellps_m) - control.local_m
     sp, sz = _robust_scales(res, params.min_sigma_m)
     score = np.maximum(
-        np.hypot(res[:, 0], res[:, 1]) / sp / _planar_limit(params.outlier_k),
+        np.hypot(res[:, 0], res[:, 1]) / sp / snooping_limit(params.outlier_k, 2),
         np.abs(res[:, 2]) / sz / params.outlier_k,
     )
-    ranked = np.argsort(-score)
-    out = np.zeros(len(control), dtype=bool)
-    while (~out).sum() > minimum_pairs(params):
-        inl = np.flatnonzero(~out)
-        sub = control.subset(inl)
-        position = {int(i): k for k, i in enumerate(inl)}
-        candidates = [int(i) for i in ranked if not out[i]][:max_candidates]
-        worst, worst_stat = -1, 1.0
-        for i in candidates:
-            tested = _deleted_residual(sub, position[i], projection, params, fitter)
-            if tested is not None and tested[1] > worst_stat:
-                worst, worst_stat = i, tested[1]
-        if worst < 0:
-            break
-        out[worst] = True
-    return out, sp, sz
+
+    def statistic(fit_idx: NDArray[np.intp], j: int) -> float | None:
+        tested = _deleted_residual(control, fit_idx, j, projection, params, fitter)
+        return None if tested is None else tested[1]
+
+    keep = snoop(
+        len(control),
+        statistic,
+        min_kept=minimum_pairs(params),
+        rank=np.argsort(-score).tolist(),
+        max_candidates=max_candidates,
+    )
+    return ~keep, sp, sz
 
 
 # ============================================================================ the fit
@@ -460,7 +462,8 @@ def select_height_order(
 
     The height part of the plane-anomaly model, ``Z − h = ζ(X, Y)``, is linear in the
     anomaly's coefficients, so each pair's deleted residual is exact in closed form,
-    ``e_i / (1 − H_ii)`` (H the hat matrix), with the pairs' local X, Y as the design.
+    ``e_i / (1 − H_ii)`` (H the hat matrix; :func:`damwatch.adjustment.deleted_residuals`),
+    with the pairs' local X, Y as the design.
 
     Parameters
     ----------
@@ -485,10 +488,7 @@ def select_height_order(
         design = anomaly_design(u, v, order)
         if len(design) <= design.shape[1]:
             break
-        q, _ = np.linalg.qr(design)
-        leverage = (q**2).sum(axis=1)
-        coef, *_ = np.linalg.lstsq(design, dz, rcond=None)
-        deleted = (dz - design @ coef) / np.clip(1.0 - leverage, 1e-9, None)
+        deleted = deleted_residuals(design, dz)
         scores[order] = float(np.sqrt((deleted**2).mean()))
     if not scores:
         return 0, scores
@@ -548,12 +548,14 @@ def fit_transform(
 
     loo = np.full((len(pairs), 3), np.nan)
     if params.leave_one_out:
+        every = np.arange(len(inliers))
         for j, i in enumerate(inlier_idx):
-            deleted = _deleted_residual(inliers, j, projection, params, fitter)
+            deleted = _deleted_residual(inliers, np.delete(every, j), j, projection, params, fitter)
             if deleted is not None:
                 loo[i] = deleted[0]
 
-    sigma0 = _sigma0(residuals[inlier_idx], final.precision.blocks)
+    (s0p, _), (s0z, _) = sigma0_planar_vertical(residuals[inlier_idx], final.redundancy)
+    sigma0_m = (s0p, s0z)
     report = build_report(
         pairs,
         residuals,
@@ -561,22 +563,7 @@ def fit_transform(
         loo_residuals=loo,
         condition=final.condition,
         n_params=final.n_params,
-        sigma0_m=sigma0,
+        sigma0_m=sigma0_m,
         robust_sigma_m=(sigma_p, sigma_z),
     )
-    return FitResult(t, report, replace(final.precision, sigma0_m=sigma0), order_scores)
-
-
-def _sigma0(res: FloatArray, blocks: NDArray[np.str_]) -> tuple[float, float]:
-    """A-posteriori σ of unit weight, (planar component, vertical), metres."""
-    n = len(res)
-    kinds = blocks.tolist()
-    if "3d" in kinds:
-        dof = 3 * n - len(kinds)
-        s = math.sqrt(float((res**2).sum()) / dof) if dof > 0 else math.nan
-        return s, s
-    dof_p = 2 * n - kinds.count("planar")
-    dof_z = n - kinds.count("vertical")
-    sp = math.sqrt(float((res[:, :2] ** 2).sum()) / dof_p) if dof_p > 0 else math.nan
-    sz = math.sqrt(float((res[:, 2] ** 2).sum()) / dof_z) if dof_z > 0 else math.nan
-    return sp, sz
+    return FitResult(t, report, replace(final.precision, sigma0_m=sigma0_m), order_scores)
