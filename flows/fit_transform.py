@@ -15,7 +15,7 @@ from tasks.transform import fit_transform_task, save_residuals_task
 __all__ = ["fit_transform_flow"]
 
 
-@flow(name="fit-transform")
+@flow(name="fit-transform", persist_result=False)
 def fit_transform_flow(
     dam_config: Path,
     pairs: Path,

@@ -1,4 +1,8 @@
-"""Stage ``sfm`` as Prefect tasks: reconstruct (cached by content), georeference."""
+"""Stage ``sfm`` as Prefect tasks: reconstruct (cached by content), georeference.
+
+Only ``sfm`` persists its result (a small JSON document); ``ingest`` and ``georeference``
+return objects that stay in memory (``persist_result=False``: never pickled to storage).
+"""
 
 from __future__ import annotations
 
@@ -14,12 +18,12 @@ from damwatch.projection import Projection
 from damwatch.sfm.gcps import GcpObservation, GroundControl
 from damwatch.sfm.georef import Georeference, georeference, sfm_inputs
 from damwatch.sfm.reconstruct import load_model, reconstruct
-from tasks.caching import code_hash, content_cache_key, value_hash
+from tasks.caching import RESULT_SERIALIZER, code_hash, content_cache_key, value_hash
 
 __all__ = ["georeference_task", "ingest_task", "sfm_task", "sfm_workdir"]
 
 
-@task(name="ingest")
+@task(name="ingest", persist_result=False)
 def ingest_task(images: Path) -> CameraTable:
     """Read the images' metadata (fast: headers only; not cached)."""
     return read_cameras(images)
@@ -28,20 +32,24 @@ def ingest_task(images: Path) -> CameraTable:
 def sfm_workdir(
     cache_root: Path, images: Path, projection_spec: Any, ingest: IngestParams, params: SfmParams
 ) -> Path:
-    """The content-addressed work folder of a reconstruction of these inputs."""
+    """The content-addressed work folder of a reconstruction of these inputs.
+
+    The address holds the inputs' contents and the code of this module's import closure
+    (:func:`tasks.caching.code_hash`), as :func:`sfm_task`'s cache key does.
+    """
     h = hashlib.sha256()
     for part in (
         value_hash(images),
         value_hash(projection_spec),
         value_hash(ingest),
         value_hash(params),
-        code_hash(),
+        code_hash(__name__),
     ):
         h.update(part.encode())
     return cache_root / f"sfm-{h.hexdigest()[:20]}"
 
 
-@task(name="sfm", cache_key_fn=content_cache_key, persist_result=True)
+@task(name="sfm", cache_key_fn=content_cache_key, persist_result=True, result_serializer=RESULT_SERIALIZER)
 def sfm_task(
     images: Path, projection_spec: Any, ingest: IngestParams, params: SfmParams, cache_root: str
 ) -> dict[str, Any]:
@@ -59,7 +67,7 @@ def sfm_task(
     return {"workdir": str(workdir), "offset_m": [float(v) for v in offset]}
 
 
-@task(name="georeference")
+@task(name="georeference", persist_result=False)
 def georeference_task(
     workdir: Path,
     table: CameraTable,

@@ -15,7 +15,7 @@ from damwatch.params import TransformParams
 from damwatch.projection import Projection
 from damwatch.transform import fit_transform, read_pairs_csv
 from damwatch.transform.io import transform_document
-from tasks.caching import content_cache_key
+from tasks.caching import RESULT_SERIALIZER, content_cache_key
 
 __all__ = ["fit_transform_task", "save_residuals_task", "transform_hash"]
 
@@ -26,7 +26,9 @@ def transform_hash(document: dict[str, Any]) -> str:
     return hashlib.sha256(json.dumps(core, sort_keys=True).encode()).hexdigest()[:16]
 
 
-@task(name="transform", cache_key_fn=content_cache_key, persist_result=True)
+@task(
+    name="transform", cache_key_fn=content_cache_key, persist_result=True, result_serializer=RESULT_SERIALIZER
+)
 def fit_transform_task(
     pairs_csv: Path, projection_spec: str | dict[str, Any], params: TransformParams
 ) -> dict[str, Any]:
@@ -38,7 +40,7 @@ def fit_transform_task(
     return transform_document(result, fit_settings=params.model_dump(), pairs=pairs)
 
 
-@task(name="transform-save-residuals")
+@task(name="transform-save-residuals", persist_result=False)
 def save_residuals_task(document: dict[str, Any], tables: Path, dam: str, epoch: str) -> Path:
     """Append the residual rows of a fitted transform to the ``transform_residuals`` table."""
     rows = pd.DataFrame(document["report"]["points"])
