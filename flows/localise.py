@@ -1,7 +1,8 @@
 """Flow ``localise``: a later flight's targets in the dam frame, and the electronic fence.
 
 ingest (metadata) → localise (laser shots and detections through the fitted transform,
-cached by content) → targets table → fence (this flight's alerts; dwell records and
+cached by content; it writes its targets under ``cache_root`` and returns where) →
+targets table → fence (this flight's alerts; dwell records and
 hotspots over every flight of the dam in the tables) → outputs::
 
     OUT/targets.csv, OUT/targets.geojson    one row per laser shot and located detection
@@ -10,10 +11,12 @@ hotspots over every flight of the dam in the tables) → outputs::
     OUT/dwell.csv, OUT/dwell.geojson        places where people keep appearing
     OUT/hotspots.geojson                    how often each 5 m cell was visited
     TABLES/targets, TABLES/alerts, TABLES/dwell   the parquet tables (by dam and epoch)
+    CACHE/localise-<hash>/                  the localise task's files, by content (OUT/.cache)
 """
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 from typing import Any
 
@@ -22,11 +25,11 @@ from prefect import flow
 
 from damwatch import store
 from damwatch.damconfig import load_dam_config
+from damwatch.dataset import EpochData, LocaliseOutputs
 from damwatch.fence.geojson import cells_geojson, points_geojson, write_geojson
-from damwatch.ingest.cameras import epoch_images
 from damwatch.params import Params
 from damwatch.transform.io import write_json_atomic
-from tasks.localise import fence_task, localise_task, save_table_task, targets_producer
+from tasks.localise import fence_task, localise_task, save_table_task
 
 __all__ = ["localise_flow", "write_fence_outputs"]
 
@@ -44,7 +47,7 @@ _POINT_PROPS = (
 )
 
 
-@flow(name="localise")
+@flow(name="localise", persist_result=False)
 def localise_flow(
     epoch: Path,
     dam_config: Path,
@@ -54,6 +57,7 @@ def localise_flow(
     labels: Path | None = None,
     surface: Path | None = None,
     tables: Path | None = None,
+    cache_root: Path | None = None,
 ) -> dict[str, Any]:
     """Locate one flight's targets and run the fence over the dam's flights.
 
@@ -76,26 +80,44 @@ def localise_flow(
         where it exists, else none (then only near-nadir laser shots' detections).
     tables
         Parquet tables root (``out/tables`` by default).
+    cache_root
+        Where the localise task keeps its files by content (``out/.cache`` by default); a
+        cache hit reads the files of the run that made them, wherever they are.
     """
     p = params or Params()
     cfg = load_dam_config(dam_config)
-    images = epoch_images(epoch)
-    labels = labels if labels is not None else (epoch / "labels" if (epoch / "labels").is_dir() else None)
-    default_scan = epoch / "scan" / "scan.ply"
-    surface = surface if surface is not None else (default_scan if default_scan.is_file() else None)
-    tables = tables or out / "tables"
+    flight = EpochData(epoch)
+    images = flight.images()
+    labels = labels if labels is not None else flight.labels_if_any()
+    surface = surface if surface is not None else flight.scan_if_any()
+    outputs = LocaliseOutputs(out)
+    tables = tables or outputs.tables
+    cache_root = cache_root or out / ".cache"
     out.mkdir(parents=True, exist_ok=True)
-    epoch_id = epoch.name
+    epoch_id = flight.id
 
-    state = localise_task(
-        images, labels, transform_json, surface, p.ingest, p.localise, cfg.name, epoch_id, return_state=True
+    args = (
+        images,
+        labels,
+        transform_json,
+        surface,
+        p.ingest,
+        p.localise,
+        cfg.name,
+        epoch_id,
+        str(cache_root),
     )
-    result, put_aside, doc = state.result()
-    targets = result.targets
-    targets.to_csv(out / "targets.csv", index=False)
-    write_geojson(points_geojson(targets, properties=_POINT_PROPS), out / "targets.geojson")
-    crs = str(doc["crs"]["srs"])
-    producer = targets_producer(doc, p.localise, labels)
+    state = localise_task(*args, return_state=True)
+    located: dict[str, Any] = state.result()
+    cached = state.name == "Cached"
+    if cached and not (Path(located["targets"]).is_file() and Path(located["details"]).is_file()):
+        located = localise_task.with_options(refresh_cache=True)(*args)  # the cache outlived its files
+        cached = False
+    targets = pd.read_parquet(located["targets"])
+    details = json.loads(Path(located["details"]).read_text(encoding="utf-8"))
+    targets.to_csv(outputs.table("targets", ".csv"), index=False)
+    write_geojson(points_geojson(targets, properties=_POINT_PROPS), outputs.table("targets", ".geojson"))
+    crs, producer = located["crs"], located["producer"]
     save_table_task(targets, tables, "targets", dam=cfg.name, epoch=epoch_id, crs=crs, producer=producer)
 
     summary: dict[str, Any] = {
@@ -104,13 +126,13 @@ def localise_flow(
         "transform": str(transform_json),
         "surface": str(surface) if surface is not None else None,
         "labels": str(labels) if labels is not None else None,
-        "images_used": result.images_used,
+        "images_used": located["images_used"],
         "targets": len(targets),
         "by_method": {str(k): int(v) for k, v in targets["method"].value_counts().items()},
-        "unlocated": [{"image": u.image, "item": u.item, "reason": u.reason} for u in result.unlocated],
-        "no_laser_range": result.no_range,
-        "put_aside": put_aside,
-        "cached": state.name == "Cached",
+        "unlocated": details["unlocated"],
+        "no_laser_range": details["no_laser_range"],
+        "put_aside": details["put_aside"],
+        "cached": cached,
     }
     if cfg.fence_zones:
         every = store.read(tables, "targets", dam=cfg.name, newest_only=True)
@@ -120,7 +142,7 @@ def localise_flow(
             save_table_task(
                 fenced[name], tables, name, dam=cfg.name, epoch=epoch_id, crs=crs, producer=producer
             )
-    write_json_atomic(summary, out / "localise.json")
+    write_json_atomic(summary, outputs.summary)
     return summary | {"out": out}
 
 

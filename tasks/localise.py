@@ -1,4 +1,8 @@
-"""Stages ``localise`` and ``fence`` as Prefect tasks: targets (cached by content), fence, tables."""
+"""Stages ``localise`` and ``fence`` as Prefect tasks: targets (cached by content), fence, tables.
+
+``localise`` writes its targets to files and persists only a small JSON document saying
+where; ``fence`` and ``save-table`` results stay in memory (``persist_result=False``).
+"""
 
 from __future__ import annotations
 
@@ -11,21 +15,34 @@ import pandas as pd
 from prefect import task
 
 from damwatch import store
+from damwatch.atomic import atomic_file
 from damwatch.damconfig import FenceZone
 from damwatch.fence.watch import watch
 from damwatch.ingest.cameras import read_cameras
 from damwatch.localise.detections import read_yolo_folder
 from damwatch.localise.surface import Surface
-from damwatch.localise.targets import LocaliseResult, localise_flight
+from damwatch.localise.targets import localise_flight
 from damwatch.params import FenceParams, IngestParams, LocaliseParams
 from damwatch.sfm.georef import camera_guess
-from damwatch.transform.io import read_transform, transform_covariance
-from tasks.caching import content_cache_key, value_hash
+from damwatch.transform.io import read_transform, transform_covariance, write_json_atomic
+from tasks.caching import RESULT_SERIALIZER, cache_key_ignoring, code_hash, task_cache_key, value_hash
 
-__all__ = ["fence_task", "localise_task", "save_table_task", "targets_producer"]
+__all__ = ["fence_task", "localise_task", "localise_workdir", "save_table_task", "targets_producer"]
 
 
-@task(name="localise", cache_key_fn=content_cache_key, persist_result=True)
+def localise_workdir(cache_root: Path, inputs: dict[str, Any]) -> Path:
+    """The content-addressed folder of one flight's targets: its inputs' contents and this
+    module's import closure (:func:`tasks.caching.code_hash`), as the task's cache key."""
+    key = task_cache_key("localise", code_hash(__name__), inputs)
+    return cache_root / f"localise-{key.rpartition('-')[2][:20]}"
+
+
+@task(
+    name="localise",
+    cache_key_fn=cache_key_ignoring("cache_root"),
+    persist_result=True,
+    result_serializer=RESULT_SERIALIZER,
+)
 def localise_task(
     images: Path,
     labels: Path | None,
@@ -35,14 +52,21 @@ def localise_task(
     params: LocaliseParams,
     dam: str,
     epoch: str,
-) -> tuple[LocaliseResult, dict[str, str], dict[str, Any]]:
-    """Locate the flight's laser shots and detections.
+    cache_root: str,
+) -> dict[str, Any]:
+    """Locate the flight's laser shots and detections; write them under ``cache_root``.
+
+    ``cache_root`` is not part of the cache key (where the files go decides nothing in
+    them): a cache hit returns the folder the first run wrote, wherever that is.
 
     Returns
     -------
-    result, put_aside, transform_doc
-        The targets, the label files and images put aside (with why), and the
-        ``transform.json`` document used.
+    dict
+        A JSON document: ``targets`` (path of the targets parquet,
+        :data:`damwatch.localise.targets.TARGET_COLUMNS`), ``details`` (path of a JSON
+        file: ``unlocated`` items with their reasons, ``no_laser_range`` images,
+        ``put_aside`` label files and images with why), ``n_targets``, ``images_used``,
+        ``crs`` (the transform's local SRS) and ``producer`` (:func:`targets_producer`).
     """
     table = read_cameras(images)
     transform, _, doc = read_transform(transform_json)
@@ -71,10 +95,37 @@ def localise_task(
         epoch=epoch,
     )
     skipped = {s.path.name: s.reason for s in table.skipped}
-    return result, bad_labels | skipped, doc
+    inputs = {
+        "images": images,
+        "labels": labels,
+        "transform_json": transform_json,
+        "surface_file": surface_file,
+        "ingest": ingest,
+        "params": params,
+        "dam": dam,
+        "epoch": epoch,
+    }
+    workdir = localise_workdir(Path(cache_root), inputs)
+    targets_file, details_file = workdir / "targets.parquet", workdir / "details.json"
+    with atomic_file(targets_file) as fh:
+        result.targets.to_parquet(fh, index=False)
+    details = {
+        "unlocated": [{"image": u.image, "item": u.item, "reason": u.reason} for u in result.unlocated],
+        "no_laser_range": list(result.no_range),
+        "put_aside": bad_labels | skipped,
+    }
+    write_json_atomic(details, details_file)
+    return {
+        "targets": str(targets_file),
+        "details": str(details_file),
+        "n_targets": len(result.targets),
+        "images_used": result.images_used,
+        "crs": str(doc["crs"]["srs"]),
+        "producer": targets_producer(doc, params, labels),
+    }
 
 
-@task(name="fence")
+@task(name="fence", persist_result=False)
 def fence_task(
     epoch_targets: pd.DataFrame,
     all_targets: pd.DataFrame,
@@ -95,7 +146,7 @@ def targets_producer(transform_doc: dict[str, Any], params: LocaliseParams, labe
     return h.hexdigest()[:16]
 
 
-@task(name="save-table")
+@task(name="save-table", persist_result=False)
 def save_table_task(
     rows: pd.DataFrame, tables: Path, table: str, *, dam: str, epoch: str, crs: str, producer: str
 ) -> Path:

@@ -7,6 +7,7 @@ import subprocess
 import sys
 from datetime import datetime
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pandas as pd
@@ -14,11 +15,13 @@ import pytest
 
 from damwatch import store
 from damwatch.damconfig import load_dam_config
+from damwatch.dataset import EpochData
 from damwatch.fence.zones import Fence
 from damwatch.ingest.dji import ImageMetadata
 from damwatch.params import Params, SynthParams
 from damwatch.synth.dji_metadata import write_dji_jpeg
 from damwatch.synth.twin import label_owners, write_twin
+from tests.test_tasks_caching import storage_folder, stored_results
 
 EPOCHS = ("2024-05-06", "2024-06-05")
 
@@ -39,6 +42,20 @@ def twin(tmp_path_factory: pytest.TempPathFactory) -> Path:
     out = tmp_path_factory.mktemp("twin2") / "D"
     write_twin(out, SynthParams(seed=3, epochs=2))
     return out
+
+
+def _locate(args: tuple[Any, ...], *, refresh: bool) -> tuple[str, dict[str, Any]]:
+    """Run the localise task alone in a flow: its state's name and its document."""
+    from prefect import flow
+
+    from tasks.localise import localise_task
+
+    @flow(name="locate", persist_result=False)
+    def locate() -> tuple[str, dict[str, Any]]:
+        state = localise_task.with_options(refresh_cache=refresh)(*args, return_state=True)
+        return state.name, state.result()
+
+    return locate()
 
 
 @pytest.mark.flow
@@ -94,6 +111,32 @@ def test_fence_on_two_flights_of_the_twin(twin: Path, tmp_path: Path) -> None:
         twin / "epochs" / EPOCHS[0], twin / "dam.yaml", truth_t, tmp_path / "again", Params(), tables=tables
     )
     assert again["cached"] is True and again["targets"] == runs[0]["targets"]
+    assert pd.read_csv(tmp_path / "again" / "targets.csv").equals(
+        pd.read_csv(tmp_path / EPOCHS[0] / "targets.csv")
+    )
+
+    # the stored results are plain JSON: the localise task's a small document naming its files
+    records = {k: v for k, v in stored_results(storage_folder()).items() if k.startswith("localise-")}
+    mine = {
+        Path(d["targets"]).parent.parent.parent.name: d
+        for d in records.values()
+        if str(tmp_path) in d["targets"]
+    }
+    assert set(mine) == set(EPOCHS)
+    for e, run in zip(EPOCHS, runs, strict=True):
+        assert mine[e]["n_targets"] == run["targets"] and Path(mine[e]["targets"]).is_file()
+        located = pd.read_parquet(mine[e]["targets"])
+        assert list(located["target_id"]) == list(pd.read_csv(tmp_path / e / "targets.csv")["target_id"])
+    # a hit returns that document; a fresh run the same one
+    flight = EpochData(twin / "epochs" / EPOCHS[0])
+    args = (
+        flight.images(), flight.labels_if_any(), truth_t, flight.scan_if_any(), Params().ingest,
+        Params().localise, cfg.name, EPOCHS[0], str(tmp_path / EPOCHS[0] / ".cache"),
+    )  # fmt: skip
+    hit_state, hit = _locate(args, refresh=False)
+    fresh_state, fresh = _locate(args, refresh=True)
+    assert (hit_state, fresh_state) == ("Cached", "Completed")
+    assert hit == fresh == mine[EPOCHS[0]]
 
     # the fence on its own, from the tables (the last flight) and from a flight's targets.csv
     for source in (["--tables", str(tables)], ["--targets", str(tmp_path / EPOCHS[1] / "targets.csv")]):
