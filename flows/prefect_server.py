@@ -114,5 +114,14 @@ def prefect_server(say: Callable[[str], None] = lambda _line: None) -> Iterator[
     try:
         yield server.api_url
     finally:
+        _drain()  # the runs' logs and events still queued go to the server before it stops
         del os.environ["PREFECT_API_URL"]
         server.stop()
+
+
+def _drain() -> None:
+    from prefect.events.worker import EventsWorker
+    from prefect.logging.handlers import APILogWorker
+
+    for worker in (APILogWorker, EventsWorker):
+        worker.drain_all(timeout=10)
