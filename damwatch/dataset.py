@@ -307,6 +307,11 @@ class LocaliseOutputs:
         """The default parquet tables root."""
         return self.path / "tables"
 
+    @property
+    def cache(self) -> Path:
+        """The default folder of the localise task's files kept by content."""
+        return self.path / ".cache"
+
 
 @dataclass(frozen=True)
 class DemoOutputs:

@@ -3,15 +3,16 @@
 ingest (metadata) → localise (laser shots and detections through the fitted transform,
 cached by content; it writes its targets under ``cache_root`` and returns where) →
 targets table → fence (this flight's alerts; dwell records and
-hotspots over every flight of the dam in the tables) → outputs::
+hotspots over every flight of the dam in the tables) → the files of
+:class:`damwatch.dataset.LocaliseOutputs`::
 
-    OUT/targets.csv, OUT/targets.geojson    one row per laser shot and located detection
-    OUT/localise.json                       counts, and what could not be located and why
-    OUT/alerts.csv, OUT/alerts.geojson      targets in (or maybe in) warn/alarm zones
-    OUT/dwell.csv, OUT/dwell.geojson        places where people keep appearing
-    OUT/hotspots.geojson                    how often each 5 m cell was visited
-    TABLES/targets, TABLES/alerts, TABLES/dwell   the parquet tables (by dam and epoch)
-    CACHE/localise-<hash>/                  the localise task's files, by content (OUT/.cache)
+    targets.csv, targets.geojson    one row per laser shot and located detection
+    localise.json                   counts, and what could not be located and why
+    alerts.csv, alerts.geojson      targets in (or maybe in) warn/alarm zones
+    dwell.csv, dwell.geojson        places where people keep appearing
+    hotspots.geojson                how often each 5 m cell was visited
+    TABLES/targets, alerts, dwell   the parquet tables (by dam and epoch)
+    CACHE/localise-<hash>/          the localise task's files, by content (OUT/.cache)
 """
 
 from __future__ import annotations
@@ -92,7 +93,7 @@ def localise_flow(
     surface = surface if surface is not None else flight.scan_if_any()
     outputs = LocaliseOutputs(out)
     tables = tables or outputs.tables
-    cache_root = cache_root or out / ".cache"
+    cache_root = cache_root or outputs.cache
     out.mkdir(parents=True, exist_ok=True)
     epoch_id = flight.id
 
@@ -137,7 +138,7 @@ def localise_flow(
     if cfg.fence_zones:
         every = store.read(tables, "targets", dam=cfg.name, newest_only=True)
         fenced = fence_task(targets, every, list(cfg.fence_zones), p.fence, p.localise.confidence)
-        summary["fence"] = write_fence_outputs(fenced, out)
+        summary["fence"] = write_fence_outputs(fenced, outputs)
         for name in ("alerts", "dwell"):
             save_table_task(
                 fenced[name], tables, name, dam=cfg.name, epoch=epoch_id, crs=crs, producer=producer
@@ -146,20 +147,20 @@ def localise_flow(
     return summary | {"out": out}
 
 
-def write_fence_outputs(fenced: dict[str, pd.DataFrame], out: Path) -> dict[str, Any]:
+def write_fence_outputs(fenced: dict[str, pd.DataFrame], out: LocaliseOutputs) -> dict[str, Any]:
     """Write the fence's CSV and GeoJSON files; return their counts."""
     alerts, dwell, hotspots = fenced["alerts"], fenced["dwell"], fenced["hotspots"]
-    alerts.to_csv(out / "alerts.csv", index=False)
-    dwell.to_csv(out / "dwell.csv", index=False)
+    alerts.to_csv(out.table("alerts", ".csv"), index=False)
+    dwell.to_csv(out.table("dwell", ".csv"), index=False)
     write_geojson(
         points_geojson(alerts, properties=("epoch", "time", "image", "target_id", "zone", "rule", "status")),
-        out / "alerts.geojson",
+        out.table("alerts", ".geojson"),
     )
     write_geojson(
         points_geojson(dwell, properties=("place_id", "n_images", "n_epochs", "epochs", "zone", "rule")),
-        out / "dwell.geojson",
+        out.table("dwell", ".geojson"),
     )
-    write_geojson(cells_geojson(hotspots), out / "hotspots.geojson")
+    write_geojson(cells_geojson(hotspots), out.hotspots)
     by = alerts.groupby(["rule", "status"]).size() if len(alerts) else pd.Series(dtype=int)
     return {
         "alerts": len(alerts),

@@ -32,7 +32,7 @@ from tasks.transform import fit_transform_task, save_residuals_task
 __all__ = ["sfm_flow"]
 
 
-@flow(name="sfm")
+@flow(name="sfm", persist_result=False)
 def sfm_flow(
     epoch: Path,
     dam_config: Path,
@@ -115,7 +115,7 @@ def sfm_flow(
             pixel_origin=reg.odm_pixel_origin,
             max_distance_m=reg.max_gcp_distance_m,
         )
-    geo = georeference_task(workdir, table, projection, control, observations, p.ingest, p.sfm.registration)
+    geo = georeference_task(workdir, table, projection, control, observations, p.ingest, p.sfm)
     doc = geo.to_dict(prior_offset_m=np.asarray(sfm["offset_m"])) | p.provenance()
     result: dict[str, Any] = {
         "registration": o.registration,

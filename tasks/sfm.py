@@ -13,7 +13,7 @@ from typing import Any
 from prefect import task
 
 from damwatch.ingest.cameras import CameraTable, read_cameras
-from damwatch.params import IngestParams, RegisterParams, SfmParams
+from damwatch.params import IngestParams, SfmParams
 from damwatch.projection import Projection
 from damwatch.sfm.gcps import GcpObservation, GroundControl
 from damwatch.sfm.georef import Georeference, georeference, sfm_inputs
@@ -75,9 +75,17 @@ def georeference_task(
     control: list[GroundControl],
     observations: list[GcpObservation],
     ingest: IngestParams,
-    params: RegisterParams,
+    sfm: SfmParams,
 ) -> Georeference:
-    """Register the reconstruction to the GCPs and build the control pairs."""
+    """Check the cameras against their priors, register the reconstruction to the GCPs and
+    build the control pairs."""
     return georeference(
-        load_model(workdir), table, projection, control, observations, ingest=ingest, params=params
+        load_model(workdir),
+        table,
+        projection,
+        control,
+        observations,
+        ingest=ingest,
+        params=sfm.registration,
+        sfm=sfm,
     )
