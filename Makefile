@@ -1,6 +1,7 @@
 # damwatch: two commands on a fresh machine.
-#   make demo   the main job on the digital twin
-#   make test   lint, type-check and the test suite
+#   make demo        the main job on the digital twin
+#   make test        lint, type-check and the whole test suite (what CI runs)
+#   make test-fast   the inner loop: no SfM, no Prefect server (under 3 minutes)
 # Each creates .venv and installs what it needs (system packages too, when root):
 # libusb-1.0-0 for open3d, libimage-exiftool-perl to check the images' metadata.
 
@@ -9,7 +10,7 @@ VENV   ?= .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.damwatch-installed
 
-.PHONY: demo test lint typecheck pytest bench clean
+.PHONY: demo test test-fast lint typecheck pytest bench clean
 
 $(STAMP): pyproject.toml
 	@$(PYTHON) -c 'import sys; assert sys.version_info[:2] == (3, 11), "damwatch needs Python 3.11, found " + sys.version' \
@@ -31,17 +32,23 @@ $(STAMP): pyproject.toml
 	$(BIN)/python -c 'import open3d, pycolmap, torch, prefect, pyproj'
 	touch $(STAMP)
 
+DEMO_OUT ?= demo-out
+
 demo: $(STAMP)
-	$(BIN)/damwatch demo --out demo-out
+	$(BIN)/damwatch demo --out $(DEMO_OUT)
 
 lint: $(STAMP)
 	$(BIN)/ruff check damwatch tasks flows tests benchmarks
+	$(BIN)/ruff format --check damwatch tasks flows tests benchmarks
 
 typecheck: $(STAMP)
 	$(BIN)/mypy
 
 pytest: $(STAMP)
-	$(BIN)/pytest
+	$(BIN)/pytest --durations=15
+
+test-fast: $(STAMP)
+	$(BIN)/pytest -m "not sfm and not flow" --durations=10
 
 test: lint typecheck pytest
 
@@ -49,4 +56,4 @@ bench: $(STAMP)
 	$(BIN)/python benchmarks/transform_accuracy.py --out benchmarks/results/transform_accuracy.json
 
 clean:
-	rm -rf $(VENV) demo-out .pytest_cache .mypy_cache .ruff_cache
+	rm -rf $(VENV) $(DEMO_OUT) .pytest_cache .mypy_cache .ruff_cache

@@ -1,5 +1,7 @@
-# The retraining pipeline: every stage runs a damwatch command (flows underneath);
-# params.yaml feeds both. `dvc repro` re-runs what changed.
+# What `dvc repro` runs: today the twin's control pairs and the transformation fitted
+# from them (a Prefect flow); the detector's dataset and training stages are to join it.
+# Every stage runs a damwatch command and params.yaml feeds both; `dvc repro` re-runs
+# the stages whose inputs or params sections changed.
 stages:
   synth:
     cmd: damwatch synth --mode pairs --out data/raw/demo

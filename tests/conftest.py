@@ -29,3 +29,14 @@ def projection():  # type: ignore[no-untyped-def]
     from damwatch.projection import Projection
 
     return Projection.from_spec("EPSG:4544")
+
+
+SLOW_FIXTURES = {"twin": "sfm", "flight": "sfm", "prefect_server": "flow"}
+"""Fixtures that render a twin flight or reconstruct one (``sfm``) or start Prefect (``flow``)."""
+
+
+def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+    """Mark every test that uses a slow fixture, so that ``make test-fast`` leaves it out."""
+    for item in items:
+        for fixture in SLOW_FIXTURES.keys() & set(getattr(item, "fixturenames", ())):
+            item.add_marker(SLOW_FIXTURES[fixture])

@@ -35,6 +35,7 @@ def _env(home: Path, **extra: str) -> dict[str, str]:
     return env | {"PREFECT_HOME": str(home), "PREFECT_SERVER_ANALYTICS_ENABLED": "false"} | extra
 
 
+@pytest.mark.flow
 def test_the_first_flow_on_a_machine_where_prefect_never_ran(tmp_path: Path) -> None:
     """An empty Prefect home, as a new user has: the database is made first, the flow runs."""
     data = tmp_path / "data"
@@ -54,6 +55,7 @@ def test_the_first_flow_on_a_machine_where_prefect_never_ran(tmp_path: Path) -> 
     assert again.returncode == 0 and "first run" not in again.stdout and "cache hit" in again.stdout
 
 
+@pytest.mark.flow
 def test_an_unreachable_prefect_server_is_one_line(tmp_path: Path) -> None:
     data = tmp_path / "data"
     write_pairs_dataset(data, SynthParams(pairs=PairsParams(n_pairs=14, n_check=20)))
