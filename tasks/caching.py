@@ -46,6 +46,7 @@ __all__ = [
     "content_cache_key",
     "file_hash",
     "import_closure",
+    "imported_modules",
     "task_cache_key",
     "value_hash",
 ]
@@ -106,7 +107,7 @@ def _module_file(name: str, root: Path) -> Path | None:
     return None
 
 
-def _imported_names(path: Path, name: str) -> set[str]:
+def imported_modules(path: Path, name: str) -> set[str]:
     """Every module an ``import`` or ``from … import`` anywhere in ``path`` may load.
 
     Imports inside functions and ``if TYPE_CHECKING:`` blocks count too (they may run);
@@ -166,7 +167,7 @@ def import_closure(module: str, root: Path = SOURCE_ROOT) -> dict[str, Path]:
             continue
         seen[name] = path
         todo.extend(".".join(parts[:i]) for i in range(1, len(parts)))  # parent packages
-        todo.extend(_imported_names(path, name))
+        todo.extend(imported_modules(path, name))
     return dict(sorted(seen.items()))
 
 
