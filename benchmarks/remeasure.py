@@ -35,6 +35,7 @@ from damwatch.params import Params, load_params
 from damwatch.synth.remeasure import remeasurement_report
 from damwatch.synth.twin import label_owners, write_twin
 from damwatch.transform.io import read_transform
+from flows.prefect_server import configure_prefect
 
 SUMMARY_KEYS = (
     "mean_abs_dxy_m",
@@ -48,7 +49,7 @@ SUMMARY_KEYS = (
 """What the summary shows of the GCPs' and the footpoints' remeasurement."""
 
 os.environ.setdefault("PREFECT_HOME", tempfile.mkdtemp(prefix="damwatch-prefect-"))
-os.environ.setdefault("PREFECT_SERVER_ANALYTICS_ENABLED", "false")
+configure_prefect()
 
 
 def _twin(work: Path, dam: str, params: Params) -> Path:

@@ -31,9 +31,10 @@ from damwatch.sfm.gcps import read_gcp_table
 from damwatch.sfm.observations import gcp_observations, marker_names
 from damwatch.synth.truth import read_true_cameras
 from damwatch.synth.twin import write_twin
+from flows.prefect_server import configure_prefect
 
 os.environ.setdefault("PREFECT_HOME", tempfile.mkdtemp(prefix="damwatch-prefect-"))
-os.environ.setdefault("PREFECT_SERVER_ANALYTICS_ENABLED", "false")
+configure_prefect()
 
 
 def camera_errors(twin: DamData, out: SfmOutputs) -> dict[str, Any]:

@@ -8,7 +8,6 @@ No traceback is shown for them. Anything else is a bug and keeps its traceback.
 from __future__ import annotations
 
 import logging
-import os
 import sys
 from collections.abc import Iterator
 from contextlib import contextmanager
@@ -503,8 +502,9 @@ def _quiet_user_errors() -> None:
 
 def main(argv: list[str] | None = None) -> None:
     """Entry point: run the CLI, turning damwatch errors into one line and exit 1."""
-    # Prefect's local server would try to send usage statistics; dams are often offline
-    os.environ.setdefault("PREFECT_SERVER_ANALYTICS_ENABLED", "false")
+    from flows.prefect_server import configure_prefect
+
+    configure_prefect()
     _quiet_user_errors()
     try:
         app(args=argv, prog_name="damwatch", standalone_mode=False)

@@ -22,10 +22,22 @@ from pathlib import Path
 
 from damwatch.errors import DamwatchError
 
-__all__ = ["STARTUP_TIMEOUT_S", "prefect_home", "prefect_server"]
+__all__ = ["STARTUP_TIMEOUT_S", "configure_prefect", "prefect_home", "prefect_server"]
 
 STARTUP_TIMEOUT_S = 180
 """How long the temporary server may take to answer, seconds (Prefect's own default is 20)."""
+
+
+def configure_prefect() -> None:
+    """Prefect's settings for damwatch, as defaults the environment may override; call
+    before Prefect is imported.
+
+    * No usage statistics from the local server (dams are often offline).
+    * Results that no task serializer covers — the exception of a failed task — are
+      written as JSON, not pickled: nothing in the result storage is a pickle.
+    """
+    os.environ.setdefault("PREFECT_SERVER_ANALYTICS_ENABLED", "false")
+    os.environ.setdefault("PREFECT_RESULTS_DEFAULT_SERIALIZER", "json")
 
 
 def prefect_home() -> Path:
@@ -84,7 +96,7 @@ def prefect_server(say: Callable[[str], None] = lambda _line: None) -> Iterator[
         If ``PREFECT_API_URL`` names a server that does not answer, or the temporary
         server does not start within :data:`STARTUP_TIMEOUT_S`.
     """
-    os.environ.setdefault("PREFECT_SERVER_ANALYTICS_ENABLED", "false")
+    configure_prefect()
     from prefect.settings import PREFECT_API_URL
 
     url = PREFECT_API_URL.value()

@@ -8,9 +8,11 @@ from collections.abc import Iterator
 
 import pytest
 
-# Before anything imports prefect: a throw-away home, no analytics, quiet logs.
+from flows.prefect_server import configure_prefect
+
+# Before anything imports prefect: a throw-away home, damwatch's settings, quiet logs.
 os.environ["PREFECT_HOME"] = tempfile.mkdtemp(prefix="damwatch-prefect-")
-os.environ["PREFECT_SERVER_ANALYTICS_ENABLED"] = "false"
+configure_prefect()  # no analytics; a failed task's exception stored as JSON, not pickled
 os.environ.setdefault("PREFECT_LOGGING_LEVEL", "WARNING")
 
 

@@ -223,12 +223,20 @@ def storage_folder() -> Path:
 
 
 def stored_results(storage: Path) -> dict[str, Any]:
-    """Every stored result, by file name, after checking that it is plain JSON, no pickle."""
+    """Every stored result, by file name, after checking that it is plain JSON, no pickle.
+
+    Besides the cached results (named by their keys) only the exception of a failed task
+    may be there (named by a random id), and as a JSON message, not a pickle.
+    """
     found: dict[str, Any] = {}
     for path in sorted(p for p in storage.rglob("*") if p.is_file()):
         raw = path.read_bytes()
         assert not raw.startswith(b"\x80") and b"cloudpickle" not in raw, path
-        assert STORED_NAME.fullmatch(path.name), path.name  # a task without a cache key persisted
+        if not STORED_NAME.fullmatch(path.name):  # not a cached result: a failed task's error
+            failure = json.loads(raw, parse_constant=_no_constant)
+            assert set(failure) == {"__exc_type__", "message"}, path  # a task without a key persisted
+            assert failure["__exc_type__"].startswith("damwatch.errors."), path
+            continue
         record = json.loads(raw, parse_constant=_no_constant)
         assert record["metadata"]["serializer"] == caching.RESULT_SERIALIZER.model_dump(), path
         inner = record["result"].encode()
@@ -249,7 +257,10 @@ def test_cached_results_are_json_and_a_planted_pickle_is_never_loaded(tmp_path: 
     from damwatch.synth.write import write_pairs_dataset
     from flows.fit_transform import fit_transform_flow
 
-    dam, pairs, _ = write_pairs_dataset(tmp_path / "data", SynthParams(pairs=PairsParams(n_check=20)))
+    # pairs of their own (seed 11): the session's other flow tests fit the default ones, and a
+    # first run here must not be their cache hit
+    data = SynthParams(seed=11, pairs=PairsParams(n_check=20))
+    dam, pairs, _ = write_pairs_dataset(tmp_path / "data", data)
     out, tables = tmp_path / "T.json", tmp_path / "tables"
     first = fit_transform_flow(dam, pairs, out, tables, TransformParams(), epoch="e1")
     second = fit_transform_flow(dam, pairs, out, tables, TransformParams(), epoch="e1")
