@@ -17,19 +17,23 @@ model is OpenSfM's ``DataSet``). The layout::
 
 A user's flight may also be a bare folder of JPEGs: :meth:`EpochData.images` is then the
 folder itself. What a run writes (``OUT``) is laid out by :class:`SfmOutputs`,
-:class:`LocaliseOutputs` and :class:`DemoOutputs`.
+:class:`LocaliseOutputs` and :class:`DemoOutputs`; a detector dataset by
+:class:`DetectorData`. Each class lists its files as :class:`At` attributes: the
+attribute is the file's path under the object's folder.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 LOG_NAME = "damwatch.log"
 """The full log of a command, in its output folder."""
 
 __all__ = [
     "LOG_NAME",
+    "At",
     "DamData",
     "DemoOutputs",
     "DetectorData",
@@ -40,27 +44,48 @@ __all__ = [
 ]
 
 
-@dataclass(frozen=True)
-class EpochData:
-    """One inspection flight's folder.
+class At:
+    """A file or folder at a fixed relative path under the owner's ``path``.
 
-    Parameters
-    ----------
-    path
-        The epoch folder (``rgb/`` inside), or a bare folder of images.
+    >>> class Run:
+    ...     path = Path("out")
+    ...     report = At("report.json")
+    >>> Run().report.as_posix()
+    'out/report.json'
     """
 
+    def __init__(self, relative: str) -> None:
+        self.relative = relative
+
+    def __get__(self, owner: Any, kind: type | None = None) -> Path:
+        return Path(owner.path) / self.relative
+
+
+@dataclass(frozen=True)
+class EpochData:
+    """One inspection flight's folder (``rgb/`` inside), or a bare folder of images."""
+
     path: Path
+
+    rgb = At("rgb")
+    """The wide-camera JPEGs."""
+    thermal = At("thermal")
+    """The radiometric thermal images."""
+    labels = At("labels")
+    """YOLO label files, one per RGB image."""
+    scan = At("scan")
+    """The terrestrial laser scan's folder."""
+    scan_ply = At("scan/scan.ply")
+    scan_las = At("scan/scan.las")
+    gcp_list = At("gcp_list.txt")
+    """ODM GCP observations."""
+    metashape_markers = At("markers.csv")
+    """Metashape marker projections."""
 
     @property
     def id(self) -> str:
         """The epoch id: the folder's name (an ISO date, or date + sequence)."""
         return self.path.name
-
-    @property
-    def rgb(self) -> Path:
-        """``rgb/``: the wide-camera JPEGs."""
-        return self.path / "rgb"
 
     def images(self) -> Path:
         """The folder of the flight's RGB images: ``rgb/`` where there is one, else the folder itself."""
@@ -70,19 +95,9 @@ class EpochData:
         """One RGB image by file name."""
         return self.rgb / name
 
-    @property
-    def thermal(self) -> Path:
-        """``thermal/``: the radiometric thermal images."""
-        return self.path / "thermal"
-
     def thermal_image(self, capture: str) -> Path:
         """The thermal image of a capture (``DJI_0001`` → ``thermal/DJI_0001_T.tif``)."""
         return self.thermal / f"{capture}_T.tif"
-
-    @property
-    def labels(self) -> Path:
-        """``labels/``: YOLO label files, one per RGB image."""
-        return self.path / "labels"
 
     def label_file(self, image: str) -> Path:
         """The YOLO label file of an RGB image (``DJI_0001_W.JPG`` → ``labels/DJI_0001_W.txt``)."""
@@ -92,34 +107,9 @@ class EpochData:
         """``labels/`` where it exists, else ``None``."""
         return self.labels if self.labels.is_dir() else None
 
-    @property
-    def scan(self) -> Path:
-        """``scan/``: the terrestrial laser scan."""
-        return self.path / "scan"
-
-    @property
-    def scan_ply(self) -> Path:
-        """``scan/scan.ply``."""
-        return self.scan / "scan.ply"
-
-    @property
-    def scan_las(self) -> Path:
-        """``scan/scan.las``."""
-        return self.scan / "scan.las"
-
     def scan_if_any(self) -> Path | None:
         """``scan/scan.ply`` where it exists, else ``None``."""
         return self.scan_ply if self.scan_ply.is_file() else None
-
-    @property
-    def gcp_list(self) -> Path:
-        """``gcp_list.txt``: ODM GCP observations."""
-        return self.path / "gcp_list.txt"
-
-    @property
-    def metashape_markers(self) -> Path:
-        """``markers.csv``: Metashape marker projections."""
-        return self.path / "markers.csv"
 
 
 @dataclass(frozen=True)
@@ -128,73 +118,34 @@ class TruthFiles:
 
     path: Path
 
-    @property
-    def transform(self) -> Path:
-        """The true WGS-84 ↔ local transform (``transform.json``)."""
-        return self.path / "transform.json"
-
-    @property
-    def check_points(self) -> Path:
-        """``name,lat,lon,h,X,Y,Z`` over the flight volume."""
-        return self.path / "check_points.csv"
-
-    @property
-    def cameras(self) -> Path:
-        """``image,lat,lon,h,X,Y,Z,yaw_deg,pitch_deg,roll_deg``: the true camera centres."""
-        return self.path / "cameras.csv"
-
-    @property
-    def targets(self) -> Path:
-        """``id,epoch,kind,X,Y,Z,X_center,Y_center,Z_center``."""
-        return self.path / "targets.csv"
-
-    @property
-    def boxes(self) -> Path:
-        """Every person's box in every image, with its id."""
-        return self.path / "boxes.csv"
-
-    @property
-    def seepage(self) -> Path:
-        """Seepage and cool-spot outlines per epoch (GeoJSON, local X, Y)."""
-        return self.path / "seepage.geojson"
-
-    @property
-    def synth(self) -> Path:
-        """The ``synth`` parameters and counts the twin was written with."""
-        return self.path / "synth.json"
+    transform = At("transform.json")
+    """The true WGS-84 ↔ local transform."""
+    check_points = At("check_points.csv")
+    """``name,lat,lon,h,X,Y,Z`` over the flight volume."""
+    cameras = At("cameras.csv")
+    """``image,lat,lon,h,X,Y,Z,yaw_deg,pitch_deg,roll_deg``: the true camera centres."""
+    targets = At("targets.csv")
+    """``id,epoch,kind,X,Y,Z,X_center,Y_center,Z_center``."""
+    boxes = At("boxes.csv")
+    """Every person's box in every image, with its id."""
+    seepage = At("seepage.geojson")
+    """Seepage and cool-spot outlines per epoch (local X, Y)."""
+    synth = At("synth.json")
+    """The ``synth`` parameters and counts the twin was written with."""
 
 
 @dataclass(frozen=True)
 class DamData:
-    """A dam's folder: configuration, GCPs, epochs and (for the twin) the truth.
-
-    Parameters
-    ----------
-    path
-        The dam folder.
-    """
+    """A dam's folder: configuration, GCPs, epochs and (for the twin) the truth."""
 
     path: Path
 
-    @property
-    def dam_config(self) -> Path:
-        """``dam.yaml``."""
-        return self.path / "dam.yaml"
-
-    @property
-    def gcp_file(self) -> Path:
-        """``gcps.csv``, the twin's GCP file (``dam.yaml`` says which file a real dam uses)."""
-        return self.path / "gcps.csv"
-
-    @property
-    def pairs(self) -> Path:
-        """``pairs.csv``: control pairs of ``damwatch synth --mode pairs``."""
-        return self.path / "pairs.csv"
-
-    @property
-    def epochs(self) -> Path:
-        """``epochs/``."""
-        return self.path / "epochs"
+    dam_config = At("dam.yaml")
+    gcp_file = At("gcps.csv")
+    """The twin's GCP file (``dam.yaml`` says which file a real dam uses)."""
+    pairs = At("pairs.csv")
+    """Control pairs of ``damwatch synth --mode pairs``."""
+    epochs = At("epochs")
 
     def epoch(self, epoch_id: str) -> EpochData:
         """One epoch's folder."""
@@ -226,60 +177,28 @@ class SfmOutputs:
 
     path: Path
 
-    @property
-    def cameras(self) -> Path:
-        """The cameras table (``cameras.csv``) of the ingest."""
-        return self.path / "cameras.csv"
-
-    @property
-    def sfm(self) -> Path:
-        """``sfm/``: the COLMAP model (``sparse/0``, prior frame) and its reports."""
-        return self.path / "sfm"
-
-    @property
-    def sparse(self) -> Path:
-        """``sfm/sparse``."""
-        return self.sfm / "sparse"
-
-    @property
-    def registration(self) -> Path:
-        """``registration.json``: images registered, GCP residuals, the similarity."""
-        return self.path / "registration.json"
-
-    @property
-    def control_pairs(self) -> Path:
-        """``control_pairs.csv``: one pair per registered camera."""
-        return self.path / "control_pairs.csv"
-
-    @property
-    def gcp_pairs(self) -> Path:
-        """``gcp_pairs.csv``: the GCPs with WGS-84 coordinates."""
-        return self.path / "gcp_pairs.csv"
-
-    @property
-    def transform(self) -> Path:
-        """``transform.json``: the UAV-coordinate-based fit."""
-        return self.path / "transform.json"
-
-    @property
-    def transform_gcp(self) -> Path:
-        """``transform_gcp.json``: the GCP-coordinate-based fit."""
-        return self.path / "transform_gcp.json"
-
-    @property
-    def cloud(self) -> Path:
-        """``cloud_local.ply``: the sparse cloud in the local frame."""
-        return self.path / "cloud_local.ply"
-
-    @property
-    def tables(self) -> Path:
-        """The default parquet tables root."""
-        return self.path / "tables"
-
-    @property
-    def cache(self) -> Path:
-        """The default folder of reconstructions kept by content."""
-        return self.path / ".cache"
+    cameras = At("cameras.csv")
+    """The cameras table of the ingest."""
+    sfm = At("sfm")
+    """The COLMAP model (``sparse/0``, prior frame) and its reports."""
+    sparse = At("sfm/sparse")
+    registration = At("registration.json")
+    """Images registered, the prior check, GCP residuals, the similarity."""
+    control_pairs = At("control_pairs.csv")
+    """One pair per registered camera."""
+    gcp_pairs = At("gcp_pairs.csv")
+    """The GCPs with WGS-84 coordinates."""
+    transform = At("transform.json")
+    """The UAV-coordinate-based fit."""
+    transform_gcp = At("transform_gcp.json")
+    """The GCP-coordinate-based fit."""
+    cloud = At("cloud_local.ply")
+    """The sparse cloud in the local frame."""
+    tables = At("tables")
+    """The default parquet tables root."""
+    cache = At(".cache")
+    """The default folder of reconstructions kept by content."""
+    log = At(LOG_NAME)
 
 
 @dataclass(frozen=True)
@@ -288,29 +207,17 @@ class LocaliseOutputs:
 
     path: Path
 
-    @property
-    def summary(self) -> Path:
-        """``localise.json``."""
-        return self.path / "localise.json"
+    summary = At("localise.json")
+    hotspots = At("hotspots.geojson")
+    tables = At("tables")
+    """The default parquet tables root."""
+    cache = At(".cache")
+    """The default folder of the localise task's files kept by content."""
+    log = At(LOG_NAME)
 
     def table(self, name: str, suffix: str) -> Path:
         """``targets``, ``alerts`` or ``dwell`` as ``.csv`` or ``.geojson``."""
         return self.path / f"{name}{suffix}"
-
-    @property
-    def hotspots(self) -> Path:
-        """``hotspots.geojson``."""
-        return self.path / "hotspots.geojson"
-
-    @property
-    def tables(self) -> Path:
-        """The default parquet tables root."""
-        return self.path / "tables"
-
-    @property
-    def cache(self) -> Path:
-        """The default folder of the localise task's files kept by content."""
-        return self.path / ".cache"
 
 
 @dataclass(frozen=True)
@@ -318,6 +225,10 @@ class DemoOutputs:
     """``damwatch demo``'s folder: the twin it made and each flow's outputs."""
 
     path: Path
+
+    accuracy = At("accuracy_by_height.json")
+    """The Fig. 5 table."""
+    log = At(LOG_NAME)
 
     @property
     def twin(self) -> DamData:
@@ -334,19 +245,9 @@ class DemoOutputs:
         """``localise/``: the localise flow's outputs."""
         return LocaliseOutputs(self.path / "localise")
 
-    @property
-    def accuracy(self) -> Path:
-        """``accuracy_by_height.json``: the Fig. 5 table."""
-        return self.path / "accuracy_by_height.json"
-
     def figure(self, stem: str) -> Path:
         """A figure's base path (``.png`` and ``.svg`` are written beside each other)."""
         return self.path / "figures" / stem
-
-    @property
-    def log(self) -> Path:
-        """``damwatch.log``: the full log of the run."""
-        return self.path / LOG_NAME
 
 
 @dataclass(frozen=True)
@@ -363,6 +264,11 @@ class DetectorData:
     path: Path
 
     SPLITS = ("train", "val")
+
+    data_yaml = At("data.yaml")
+    meta = At("meta.csv")
+    boxes = At("boxes.csv")
+    summary = At("summary.json")
 
     def images(self, split: str) -> Path:
         """``images/<split>``."""
@@ -387,23 +293,3 @@ class DetectorData:
     def label_caches(self) -> list[Path]:
         """Ultralytics' label caches (``images.cache``, ``labels/*.cache``) left by a training run."""
         return [p for kind in ("images", "labels") for p in (self.path / kind).glob("*.cache") if p.is_file()]
-
-    @property
-    def data_yaml(self) -> Path:
-        """``data.yaml``."""
-        return self.path / "data.yaml"
-
-    @property
-    def meta(self) -> Path:
-        """``meta.csv``."""
-        return self.path / "meta.csv"
-
-    @property
-    def boxes(self) -> Path:
-        """``boxes.csv``."""
-        return self.path / "boxes.csv"
-
-    @property
-    def summary(self) -> Path:
-        """``summary.json``."""
-        return self.path / "summary.json"
