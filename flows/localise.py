@@ -134,7 +134,7 @@ def localise_flow(
         "no_laser_range": details["no_laser_range"],
         "put_aside": details["put_aside"],
         "cached": cached,
-    }
+    } | p.provenance()
     if cfg.fence_zones:
         every = store.read(tables, "targets", dam=cfg.name, newest_only=True)
         fenced = fence_task(targets, every, list(cfg.fence_zones), p.fence, p.localise.confidence)

@@ -136,7 +136,7 @@ def sfm_flow(
     epoch_id = flight.id
     uav_state = fit_transform_task(o.control_pairs, cfg.projection_spec, p.transform, return_state=True)
     uav: dict[str, Any] = uav_state.result()
-    write_json_atomic(uav, o.transform)
+    write_json_atomic(uav | {"params_file": p.source}, o.transform)
     save_residuals_task(uav, tables, cfg.name, epoch_id)
     result |= {"transform": o.transform, "transform_cached": uav_state.name == "Cached"}
 
@@ -146,7 +146,7 @@ def sfm_flow(
     if len(geo.gcp_pairs):
         try:
             gcp_fit: dict[str, Any] = fit_transform_task(o.gcp_pairs, cfg.projection_spec, gcp_params)
-            write_json_atomic(gcp_fit, o.transform_gcp)
+            write_json_atomic(gcp_fit | {"params_file": p.source}, o.transform_gcp)
             save_residuals_task(gcp_fit, tables, cfg.name, f"{epoch_id}.gcp")
             result["transform_gcp"] = o.transform_gcp
         except DamwatchError as exc:  # the GCP-only fit is a baseline: say why it is missing

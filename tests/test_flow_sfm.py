@@ -50,6 +50,8 @@ def test_sfm_flow_registers_exactly_and_lists_bad_images(exact_twin: Path, tmp_p
 
     reg = json.loads((out / "registration.json").read_text())
     assert reg["aligned_to"] == "gcps" and reg["images"]["mean_reprojection_error_px"] < 1.0
+    # the run's settings are recorded: built-in defaults (no file), with the options given
+    assert reg["params_file"] is None and reg["params"]["sfm"]["registration"]["observations"] == "odm"
     # crest GCPs: the RTK block's level kept within the prior, the tilt the GCPs gave it said
     level = reg["registration_level"]
     assert reg["registration_mode"] == "levelled" and level["sigma_arcsec"] == pytest.approx(20)
