@@ -20,6 +20,11 @@ folder itself. What a run writes (``OUT``) is laid out by :class:`SfmOutputs`,
 :class:`LocaliseOutputs` and :class:`DemoOutputs`; a detector dataset by
 :class:`DetectorData`. Each class lists its files as :class:`At` attributes: the
 attribute is the file's path under the object's folder.
+
+>>> SfmOutputs(Path("out")).registration.as_posix()
+'out/registration.json'
+>>> DamData(Path("D")).epoch("2024-05-06").images().as_posix()  # no rgb/ there: the folder itself
+'D/epochs/2024-05-06'
 """
 
 from __future__ import annotations
@@ -45,14 +50,7 @@ __all__ = [
 
 
 class At:
-    """A file or folder at a fixed relative path under the owner's ``path``.
-
-    >>> class Run:
-    ...     path = Path("out")
-    ...     report = At("report.json")
-    >>> Run().report.as_posix()
-    'out/report.json'
-    """
+    """A file or folder at a fixed relative path under the owner's ``path`` (see the module)."""
 
     def __init__(self, relative: str) -> None:
         self.relative = relative
