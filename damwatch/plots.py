@@ -18,7 +18,7 @@ matplotlib.use("Agg")
 
 import matplotlib.pyplot as plt
 from matplotlib.axes import Axes
-from matplotlib.ticker import FormatStrFormatter
+from matplotlib.ticker import FormatStrFormatter, LogLocator
 
 __all__ = ["FIT_COLOURS", "STYLE", "error_by_height", "figure", "save"]
 
@@ -92,6 +92,7 @@ def error_by_height(results: Mapping[str, Mapping[str, Any]], stem: Path, *, tit
             y = [1000 * math.hypot(b["rmse_planar_m"], b["rmse_vertical_m"]) for b in bands]
             ax.plot(x, y, marker="o", lw=2, ms=4, label=name, color=FIT_COLOURS.get(name))
         ax.set_yscale("log")
+        ax.yaxis.set_minor_locator(LogLocator(subs=(2.0, 5.0)))  # 1-2-5 labels, no crowding
         ax.yaxis.set_major_formatter(FormatStrFormatter("%g"))
         ax.yaxis.set_minor_formatter(FormatStrFormatter("%g"))
         ax.set_xlabel("height above the crest, m")
