@@ -191,9 +191,7 @@ def main() -> None:
     control = [replace(g, role="check" if k % 4 == 3 else "control") for k, g in enumerate(control)]
     t1 = time.perf_counter()
     observations, _ = detect_in_folder(sorted(images.glob("*.JPG")), names=names)
-    geo = georeference(
-        model, table, projection, control, observations, ingest=params.ingest, params=params.sfm.registration
-    )
+    geo = georeference(model, table, projection, control, observations, ingest=params.ingest, sfm=params.sfm)
     timings["gcp_detection_and_registration_s"] = time.perf_counter() - t1
     assert geo.registration is not None
     reg = geo.registration.report
@@ -230,9 +228,8 @@ def main() -> None:
     ablation: dict[str, Any] = {}
     if geo.levelled and params.sfm.registration.level_sigma_arcsec > 0:
         rigid = params.sfm.registration.model_copy(update={"level_sigma_arcsec": 0.0})
-        geo0 = georeference(
-            model, table, projection, control, observations, ingest=params.ingest, params=rigid
-        )
+        sfm0 = params.sfm.model_copy(update={"registration": rigid})
+        geo0 = georeference(model, table, projection, control, observations, ingest=params.ingest, sfm=sfm0)
         fits0 = evaluate(
             geo0, ("uav_four_param_h2", "uav_four_param_h1", "uav_fixed_anomaly", "uav_helmert7")
         )

@@ -16,7 +16,7 @@ from typing import Annotated, Any
 
 import typer
 
-from damwatch.dataset import LOG_NAME
+from damwatch.dataset import LOG_NAME, LocaliseOutputs, SfmOutputs
 from damwatch.errors import DamwatchError
 
 app = typer.Typer(
@@ -47,12 +47,12 @@ VerboseOpt = Annotated[
 
 
 @contextmanager
-def _long_run(log_dir: Path | None, verbose: bool, *, prefect: bool = True) -> Iterator[Any]:
-    """Progress on the terminal, the full log in ``log_dir/damwatch.log``, a Prefect server ready."""
+def _long_run(log_file: Path | None, verbose: bool, *, prefect: bool = True) -> Iterator[Any]:
+    """Progress on the terminal, the full log in ``log_file``, a Prefect server ready."""
     from flows.console import run_console
     from flows.prefect_server import prefect_server
 
-    with run_console(log_dir / LOG_NAME if log_dir is not None else None, verbose=verbose) as run:
+    with run_console(log_file, verbose=verbose) as run:
         if not prefect:
             yield run
             return
@@ -183,7 +183,7 @@ def flow_fit_transform(
     from flows.fit_transform import fit_transform_flow
 
     params = _params(params_file)
-    with _long_run(out.parent, verbose):
+    with _long_run(out.parent / LOG_NAME, verbose):
         res = fit_transform_flow(dam, pairs, out, tables, params.transform, epoch)
     typer.echo(f"{'cache hit' if res['cached'] else 'fitted'}: {res['transform']}; rows → {res['table']}")
 
@@ -228,7 +228,8 @@ def sfm(
     from flows.sfm import sfm_flow
 
     params = _params(params_file)
-    with _long_run(out, verbose):
+    log = SfmOutputs(out).log
+    with _long_run(log, verbose):
         res = sfm_flow(epoch, dam, out, params, gcps=gcps, tables=tables, use_gcps=not no_gcps)
     for reason in res["skipped"]:
         typer.echo(f"skipped: {reason}", err=True)
@@ -240,7 +241,7 @@ def sfm(
             typer.echo(f"{key.replace('_', ' ')} → {res[key]}")
     if res.get("prior_warning"):
         typer.echo(f"warning: {res['prior_warning']}")
-    typer.echo(f"full log → {out / LOG_NAME}")
+    typer.echo(f"full log → {log}")
 
 
 @app.command("localise")
@@ -275,7 +276,8 @@ def localise(
     load_dam_config(dam)  # the user's files first: a mistake there needs no flow run
     read_transform(transform)
     params = _params(params_file)
-    with _long_run(out, verbose):
+    log = LocaliseOutputs(out).log
+    with _long_run(log, verbose):
         res = localise_flow(epoch, dam, transform, out, params, labels=labels, surface=surface, tables=tables)
     for u in res["unlocated"]:
         typer.echo(f"not located: {u['image']} {u['item']}: {u['reason']}", err=True)
@@ -295,7 +297,7 @@ def localise(
             f"fence: {f['alerts']} alerts, {f['dwell_records']} dwell records, "
             f"{f['hotspot_cells']} hotspot cells"
         )
-    typer.echo(f"full log → {out / LOG_NAME}")
+    typer.echo(f"full log → {log}")
 
 
 @app.command("fence")
@@ -315,7 +317,6 @@ def fence(
 ) -> None:
     """Run the electronic fence: alerts of a flight, dwell records and hotspots over flights."""
     from damwatch.damconfig import load_dam_config
-    from damwatch.dataset import LocaliseOutputs
     from damwatch.fence.tables import read_targets_csv, select_flight
     from damwatch.fence.watch import watch
     from flows.localise import write_fence_outputs
@@ -475,7 +476,7 @@ def demo(
 
     params = _params(params_file)
     outputs = DemoOutputs(out)
-    with _long_run(out, verbose):
+    with _long_run(outputs.log, verbose):
         lines = run_demo(outputs, params)
     typer.echo("\n".join(lines))
     typer.echo(f"outputs in {out}; full log → {outputs.log}")

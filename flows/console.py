@@ -19,7 +19,7 @@ import threading
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
-from typing import IO, Any
+from typing import IO
 
 from rich.console import Console
 from rich.progress import (
@@ -74,9 +74,8 @@ class RunConsole:
         """A :data:`damwatch.progress.Listener`: show ``done`` of ``total`` for ``stage``."""
         with self._lock:
             for other, task in self._tasks.items():  # a new stage means the others are done
-                if other != stage and not self.progress.tasks[task].finished:
-                    t = self.progress.tasks[task]
-                    self.progress.update(task, total=t.completed or 1, completed=t.completed or 1)
+                if other != stage:
+                    self._complete(task)
             if stage not in self._tasks:
                 self._tasks[stage] = self.progress.add_task(stage, total=total)
             task = self._tasks[stage]
@@ -107,9 +106,13 @@ class RunConsole:
         """Mark every stage done (a stage that ended without a last count shows complete)."""
         with self._lock:
             for task in self._tasks.values():
-                t = self.progress.tasks[task]
-                if not t.finished:
-                    self.progress.update(task, total=t.completed or 1, completed=t.completed or 1)
+                self._complete(task)
+
+    def _complete(self, task: TaskID) -> None:
+        """Show a stage as done at the count it reached (caller holds the lock)."""
+        t = self.progress.tasks[task]
+        if not t.finished:
+            self.progress.update(task, total=t.completed or 1, completed=t.completed or 1)
 
 
 @contextmanager
@@ -189,9 +192,3 @@ class _LogHandler(logging.Handler):
             self.run.captured(self.format(record))
         except Exception:  # a log record must never break the run
             self.handleError(record)
-
-
-def summary_table(rows: list[tuple[str, Any]]) -> str:
-    """Aligned ``label  value`` lines of the closing summary."""
-    width = max((len(k) for k, _ in rows), default=0)
-    return "\n".join(f"  {k:<{width}}  {v}" for k, v in rows)

@@ -18,7 +18,7 @@ from typing import Any
 
 import numpy as np
 
-from damwatch.dataset import DemoOutputs
+from damwatch.dataset import DemoOutputs, EpochData
 from damwatch.params import Params
 from damwatch.plots import error_by_height
 from damwatch.synth.remeasure import remeasurement_report
@@ -79,7 +79,7 @@ def run_demo(out: DemoOutputs, params: Params) -> list[str]:
     ]
     lines.append(f"  table {out.accuracy.name}, figure {figure[0].relative_to(out.path)} (and .svg)")
     if "transform" in res:
-        lines += ["", *_localise_lines(out, epoch.path, params)]
+        lines += ["", *_localise_lines(out, epoch, params)]
     warning = res.get("prior_warning")
     if warning:
         lines += ["", f"warning: {warning}"]
@@ -105,10 +105,10 @@ def _accuracy_table(fits: dict[str, dict[str, Any]], n: int) -> list[str]:
     return lines
 
 
-def _localise_lines(out: DemoOutputs, epoch: Any, params: Params) -> list[str]:
+def _localise_lines(out: DemoOutputs, epoch: EpochData, params: Params) -> list[str]:
     """Localisation and the fence on the flight; the remeasurement against the noise floor."""
     transform = out.sfm.transform
-    loc = localise_flow(epoch, out.twin.dam_config, transform, out.localise.path, params)
+    loc = localise_flow(epoch.path, out.twin.dam_config, transform, out.localise.path, params)
     fitted, _, _ = read_transform(transform)
     rem = remeasurement_report(
         out.twin.path,

@@ -86,6 +86,5 @@ def georeference_task(
         control,
         observations,
         ingest=ingest,
-        params=sfm.registration,
         sfm=sfm,
     )

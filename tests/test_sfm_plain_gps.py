@@ -21,7 +21,7 @@ from damwatch.camera import Pose, h20t_wide
 from damwatch.dataset import DamData
 from damwatch.ingest.cameras import CameraTable, read_cameras
 from damwatch.ingest.dji import ImageMetadata
-from damwatch.params import IngestParams, RegisterParams, SensorParams, SfmParams, SynthParams
+from damwatch.params import IngestParams, SensorParams, SfmParams, SynthParams
 from damwatch.projection import Projection
 from damwatch.sfm.georef import (
     Georeference,
@@ -222,7 +222,7 @@ def flight(tmp_path_factory: pytest.TempPathFactory) -> Flight:
     ingest = IngestParams(lever_arm_m=synth.sensors.lever_arm_m)
     images, offset = sfm_inputs(table, rgb, projection, ingest, SFM)
     model = reconstruct(images, tmp_path_factory.mktemp("sfm"), SFM, offset_m=offset)
-    geo = georeference(model, table, projection, [], [], ingest=ingest, params=RegisterParams(), sfm=SFM)
+    geo = georeference(model, table, projection, [], [], ingest=ingest, sfm=SFM)
     e, n = projection.forward([c.lat_deg for c in files.cameras], [c.lon_deg for c in files.cameras])
     true = np.column_stack([e, n, [c.h_ellps_m for c in files.cameras]]) - offset
     truth = {Path(c.image).name: true[k] for k, c in enumerate(files.cameras)}
@@ -267,7 +267,6 @@ def test_rtk_sigma_forced_on_a_plain_flight_is_warned(flight: Flight) -> None:
         [],
         [],
         ingest=flight.ingest,
-        params=RegisterParams(),
         sfm=forced,
     )
     check = geo.prior_check

@@ -20,7 +20,7 @@ from __future__ import annotations
 import math
 from collections import Counter
 from collections.abc import Mapping
-from dataclasses import dataclass, replace
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -339,20 +339,7 @@ class PriorCheck:
 
     def to_dict(self) -> dict[str, Any]:
         """The ``prior_check`` of ``registration.json``."""
-        return {
-            "n": self.n,
-            "rms_m": self.rms_m,
-            "rms_horizontal_m": self.rms_horizontal_m,
-            "rms_vertical_m": self.rms_vertical_m,
-            "rms_normalised": self.rms_normalised,
-            "n_outside_95": self.n_outside_95,
-            "expected_outside": self.expected_outside,
-            "p_value": self.p_value,
-            "sigma_source_counts": dict(self.sigma_source_counts),
-            "warning": self.warning,
-            "note": self.note,
-            "images": {k: dict(v) for k, v in self.images.items()},
-        }
+        return asdict(self)
 
 
 def check_priors(
@@ -562,8 +549,7 @@ def georeference(
     observations: list[GcpObservation],
     *,
     ingest: IngestParams,
-    params: RegisterParams,
-    sfm: SfmParams | None = None,
+    sfm: SfmParams,
 ) -> Georeference:
     """Register a reconstruction to the GCPs and build both kinds of control pairs.
 
@@ -575,14 +561,15 @@ def georeference(
     model
         The reconstruction, in the ``prior`` frame when it was aligned to GNSS priors.
     sfm
-        The ``sfm`` section the reconstruction ran with, for the priors' σ; ``None``
-        takes the defaults and says so in the check's ``note``.
+        The ``sfm`` section the reconstruction ran with: the priors' σ, and the
+        registration's settings (``sfm.registration``).
 
     Raises
     ------
     DegenerateGeometryError
         Fewer than 3 usable control GCPs (the message names them and why).
     """
+    params = sfm.registration
     tri_opts = TriangulationOptions(
         inlier_px=params.inlier_px,
         min_views=params.min_views,
@@ -600,14 +587,9 @@ def georeference(
     )
     reg_opts = replace(reg_opts, fixed_scale=registration_fixed_scale(model, params, reg_opts.levelled))
     empty = ControlPairs.from_arrays([], [], [], [], np.zeros((0, 3)), [])
-    sfm_params = sfm or SfmParams()
     check = check_priors(
-        model,
-        gnss_priors(table, projection, ingest, sfm_params, model.offset_m),
-        alpha=sfm_params.prior_check_alpha,
+        model, gnss_priors(table, projection, ingest, sfm, model.offset_m), alpha=sfm.prior_check_alpha
     )
-    if sfm is None and check.n:
-        check = replace(check, note="σ from the default sfm section, not the one the reconstruction ran with")
     if not control:
         return Georeference(model, None, {}, empty, empty, prior_check=check)
     if not observations:
