@@ -1,7 +1,9 @@
-# What `dvc repro` runs: today the twin's control pairs and the transformation fitted
-# from them (a Prefect flow); the detector's dataset and training stages are to join it.
-# Every stage runs a damwatch command and params.yaml feeds both; `dvc repro` re-runs
-# the stages whose inputs or params sections changed.
+# What `dvc repro` runs: the twin's control pairs and the transformation fitted from them
+# (a Prefect flow); the twin's detector images, the K-fold cross-validation, the model to
+# use and its scores on a held-out test set. Every stage runs a damwatch command and
+# params.yaml feeds both; `dvc repro` re-runs the stages whose inputs, params or code
+# changed. The detector's data, folds, weights and scores are small and kept in git
+# (cache: false), so a fresh clone has the shipped model and `dvc status` can check it.
 stages:
   synth:
     cmd: damwatch synth --mode pairs --out data/raw/demo
@@ -19,3 +21,96 @@ stages:
       - transform
     outs:
       - data/interim/transform.json
+  detector_data:
+    cmd: damwatch detect data --out data/detector
+    deps:
+      - damwatch/synth
+    params:
+      - detect.data
+      - detect.imgsz
+    outs:
+      - data/detector:
+          cache: false
+  kfold:
+    cmd: damwatch detect kfold --data data/detector/train --out data/models
+    deps:
+      - data/detector/train
+      - damwatch/detect
+      - tasks/detect.py
+      - flows/detect.py
+    params:
+      - detect.kfold
+      - params.yaml: &training  # what decides the weights (DetectParams.TRAINING_FIELDS)
+          - detect.variant
+          - detect.scale
+          - detect.box_loss
+          - detect.imgsz
+          - detect.epochs
+          - detect.batch
+          - detect.lr0
+          - detect.lrf
+          - detect.momentum
+          - detect.weight_decay
+          - detect.warmup_epochs
+          - detect.warmup_bias_lr
+          - detect.warmup_momentum
+          - detect.ema_decay
+          - detect.ema_tau
+          - detect.box_gain
+          - detect.cls_gain
+          - detect.dfl_gain
+          - detect.wiou_momentum
+          - detect.augment
+          - detect.mosaic
+          - detect.fliplr
+          - detect.aug_scale
+          - detect.aug_translate
+          - detect.hsv_h
+          - detect.hsv_s
+          - detect.hsv_v
+          - detect.seed
+    outs:
+      - data/models/kfold/folds.json:
+          cache: false
+    metrics:
+      - data/models/kfold/kfold.json:
+          cache: false
+  train:
+    cmd: damwatch detect train --data data/detector/train --out data/models
+    deps:
+      - data/detector/train
+      - data/models/kfold/kfold.json
+      - damwatch/detect
+      - tasks/detect.py
+      - flows/detect.py
+    params:
+      - params.yaml: *training
+    outs:
+      - data/models/detector.safetensors:
+          cache: false
+      - data/models/detector.json:
+          cache: false
+    plots:
+      - data/models/metrics.csv:
+          cache: false
+          x: epoch
+          y: [loss, box, cls, dfl]
+  evaluate:
+    cmd: damwatch detect evaluate --weights data/models/detector.safetensors --data data/detector/test
+      --out data/models/evaluation.json
+    deps:
+      - data/models/detector.safetensors
+      - data/models/detector.json
+      - data/detector/test
+      - damwatch/detect
+    params:
+      - detect.predict.iou_thres
+      - detect.predict.max_det
+    metrics:
+      - data/models/evaluation.json:
+          cache: false
+    outs:
+      - data/models/evaluation_pr.png:
+          cache: false
+      - data/models/evaluation_pr.svg:
+          cache: false

@@ -218,18 +218,18 @@ trend:                      # seepage across epochs (damwatch/trend/series.py)
   min_relative_change: 0.15 # … and beyond this share of the earlier area
   area_floor_rel: 0.05      # relative sigma of one epoch's area its views cannot show
 
-detect:                     # pedestrian detector (issue 12)
+detect:                     # pedestrian detector (issue 12); the shipped model's CPU budget
   variant: dam              # yolov8 | yolov8-p2 | dam (ConvNeXt V2 + ODConv + P2 head)
   scale: n                  # n | s
   box_loss: wiou3           # ciou | wiou3 (Wise-IoU v3)
-  imgsz: 640                # training input side, px, multiple of 32 (paper: 960)
-  epochs: 30
+  imgsz: 128                # training input side, px, multiple of 32 (paper: 960 on a GPU)
+  epochs: 20                # (paper: 200)
   batch: 8
   lr0: 0.01                 # SGD (paper: 0.01, weight decay 0.0005)
   lrf: 0.01                 # final lr = lr0 · lrf (linear decay)
   momentum: 0.937
   weight_decay: 0.0005
-  warmup_epochs: 3.0
+  warmup_epochs: 1.0
   warmup_bias_lr: 0.1
   warmup_momentum: 0.8
   ema_decay: 0.9999         # EMA of the weights, ramped with tau updates
@@ -247,3 +247,21 @@ detect:                     # pedestrian detector (issue 12)
   hsv_s: 0.7
   hsv_v: 0.4
   seed: 0
+  data:                     # the twin's detector images (DVC stage detector_data)
+    images: 160             # training images (K-fold splits them)
+    seed: 2024
+    test_images: 64         # held-out test set, from a seed no training image uses
+    test_seed: 9156
+    dam: case1              # case1 | case2 | all: the preset most images show
+  kfold:
+    k: 5                    # folds (paper: 5); a scene's images share a fold
+    seed: 0
+  predict:                  # running the model on a flight
+    weights: data/models/detector.safetensors   # relative: from here, else damwatch's folder
+    conf_thres: 0.25
+    iou_thres: 0.7
+    max_det: 300
+    sliced: true            # tiles of the model's input size over the full frame
+    tile: null              # px; null: the model's imgsz
+    overlap: 0.2
+    full_frame: false       # also the whole frame letterboxed (large people)

@@ -18,9 +18,10 @@ model is OpenSfM's ``DataSet``). The layout::
 A user's flight may also be a bare folder of JPEGs: :meth:`EpochData.images` is then the
 folder itself. What a run writes (``OUT``) is laid out by :class:`SfmOutputs`,
 :class:`LocaliseOutputs` and :class:`DemoOutputs`, a dam's inspections by
-:class:`InspectionOutputs`; a detector dataset by
-:class:`DetectorData`. Each class lists its files as :class:`At` attributes: the
-attribute is the file's path under the object's folder.
+:class:`InspectionOutputs`; a detector dataset by :class:`DetectorData`, a trained
+detector by :class:`DetectorModels`, its detections by :class:`DetectOutputs`. Each class
+lists its files as :class:`At` attributes: the attribute is the file's path under the
+object's folder.
 
 >>> SfmOutputs(Path("out")).registration.as_posix()
 'out/registration.json'
@@ -43,7 +44,9 @@ __all__ = [
     "CompareOutputs",
     "DamData",
     "DemoOutputs",
+    "DetectOutputs",
     "DetectorData",
+    "DetectorModels",
     "EpochData",
     "EpochRun",
     "InspectionOutputs",
@@ -227,6 +230,8 @@ class LocaliseOutputs:
 
     summary = At("localise.json")
     hotspots = At("hotspots.geojson")
+    detect = At("detect")
+    """The detector's run (:class:`DetectOutputs`), when it ran."""
     tables = At("tables")
     """The default parquet tables root."""
     cache = At(".cache")
@@ -400,6 +405,11 @@ class EpochRun:
         return SfmOutputs(self.path / "sfm")
 
     @property
+    def detect(self) -> DetectOutputs:
+        """``detect/``."""
+        return DetectOutputs(self.path / "detect")
+
+    @property
     def localise(self) -> LocaliseOutputs:
         """``localise/``."""
         return LocaliseOutputs(self.path / "localise")
@@ -418,6 +428,47 @@ class EpochRun:
     def cache(self) -> Path:
         """``.cache/``: the stages' content-addressed work (shared by the stages of the epoch)."""
         return self.path / ".cache"
+
+
+@dataclass(frozen=True)
+class DetectorModels:
+    """A trained detector and its record (``damwatch detect kfold|train|evaluate`` write
+    here; the repository's is ``data/models``)::
+
+        MODELS/detector.safetensors, .json    the weights (no pickle) and their sidecar
+        MODELS/metrics.csv                     per-epoch training losses (DVC plots)
+        MODELS/kfold/folds.json                the fold of each image (assigned once)
+        MODELS/kfold/kfold.json                per fold and mean ± std (DVC metrics)
+        MODELS/evaluation.json                 the held-out test set's scores (DVC metrics)
+        MODELS/pr_curve.png, .svg              its precision–recall curve
+    """
+
+    path: Path
+
+    weights = At("detector.safetensors")
+    sidecar = At("detector.json")
+    metrics_csv = At("metrics.csv")
+    folds = At("kfold/folds.json")
+    kfold = At("kfold/kfold.json")
+    evaluation = At("evaluation.json")
+    pr_curve = At("pr_curve")
+    """Base path of the PR curve figure (``.png`` and ``.svg``)."""
+    log = At(LOG_NAME)
+
+
+@dataclass(frozen=True)
+class DetectOutputs:
+    """What ``damwatch detect predict`` writes under its output folder."""
+
+    path: Path
+
+    labels = At("labels")
+    """One YOLO file per image: ``class cx cy w h score``."""
+    detections = At("detections.parquet")
+    """The ``detections`` table's rows (image, box in pixels, score, class, model hash)."""
+    summary = At("detect.json")
+    """Counts, seconds per image, what could not be read."""
+    log = At(LOG_NAME)
 
 
 @dataclass(frozen=True)

@@ -8,7 +8,7 @@ never reads YAML itself.
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any, Literal, Self
+from typing import Any, ClassVar, Literal, Self
 
 import numpy as np
 import yaml
@@ -20,13 +20,16 @@ from damwatch.errors import ConfigError
 __all__ = [
     "CompareParams",
     "DetectParams",
+    "DetectorDataParams",
     "FenceParams",
     "GcpParams",
     "IngestParams",
+    "KFoldParams",
     "LocaliseParams",
     "PairsParams",
     "Params",
     "PeopleParams",
+    "PredictParams",
     "RegisterParams",
     "SeepageParams",
     "SensorParams",
@@ -890,6 +893,80 @@ class TrendParams(_Section):
     area_floor_rel: float = Field(0.05, ge=0.0, le=1.0)
 
 
+class DetectorDataParams(_Section):
+    """``detect.data:`` — the twin's detector dataset (DVC stage ``detector_data``).
+
+    Attributes
+    ----------
+    images, seed
+        Training images (K-fold splits them) and the seed they are drawn from.
+    test_images, test_seed
+        The held-out test set, from a seed no training image uses.
+    dam
+        The preset most images show (``case1``, ``case2`` or ``all``).
+    """
+
+    images: int = Field(160, ge=2, le=100000)
+    seed: int = Field(2024, ge=0)
+    test_images: int = Field(64, ge=1, le=100000)
+    test_seed: int = Field(9156, ge=0)
+    dam: Literal["case1", "case2", "all"] = "case1"
+
+    @model_validator(mode="after")
+    def _seeds_differ(self) -> Self:
+        if self.seed == self.test_seed:
+            raise ValueError("test_seed must differ from seed (the test set must be unseen)")
+        return self
+
+
+class KFoldParams(_Section):
+    """``detect.kfold:`` — K-fold cross-validation (the paper: k = 5).
+
+    Attributes
+    ----------
+    k
+        Folds; images of one source scene always share a fold.
+    seed
+        Of the order in which equal-sized scenes are dealt to folds.
+    """
+
+    k: int = Field(5, ge=2, le=20)
+    seed: int = Field(0, ge=0)
+
+
+class PredictParams(_Section):
+    """``detect.predict:`` — running the detector on a flight's images.
+
+    Attributes
+    ----------
+    weights
+        The model: a ``.safetensors`` file with its JSON sidecar; a relative path is
+        looked up from the working folder, then from damwatch's own folder (the shipped
+        ``data/models/detector.safetensors``).
+    conf_thres, iou_thres, max_det
+        Score threshold, NMS IoU and the most detections an image keeps.
+    sliced
+        Cut full frames into overlapping tiles of ``tile`` px (tiny people stay as many
+        pixels as the model was trained on); ``false``: the whole image letterboxed to the
+        model's input size.
+    tile
+        Tile side, px; ``null``: the model's input size.
+    overlap
+        Share of a tile that overlaps its neighbour.
+    full_frame
+        Add a pass over the whole letterboxed frame to the tiles (large people).
+    """
+
+    weights: str = "data/models/detector.safetensors"
+    conf_thres: float = Field(0.25, ge=0.0, le=1.0)
+    iou_thres: float = Field(0.7, gt=0.0, le=1.0)
+    max_det: int = Field(300, ge=1, le=10000)
+    sliced: bool = True
+    tile: int | None = Field(None, ge=32, le=4096)
+    overlap: float = Field(0.2, ge=0.0, lt=1.0)
+    full_frame: bool = False
+
+
 class DetectParams(_Section):
     """``detect:`` — the pedestrian detector (issue 12): model and training.
 
@@ -935,19 +1012,22 @@ class DetectParams(_Section):
         Gains of the hue, saturation and value jitter.
     seed
         Of the weight initialisation and the batch order.
+    data, kfold, predict
+        The detector dataset, the cross-validation and inference
+        (:class:`DetectorDataParams`, :class:`KFoldParams`, :class:`PredictParams`).
     """
 
     variant: Literal["yolov8", "yolov8-p2", "dam"] = "dam"
     scale: Literal["n", "s"] = "n"
     box_loss: Literal["ciou", "wiou3"] = "wiou3"
-    imgsz: int = Field(640, ge=32, le=4096, multiple_of=32)
-    epochs: int = Field(30, ge=1, le=1000)
+    imgsz: int = Field(128, ge=32, le=4096, multiple_of=32)
+    epochs: int = Field(20, ge=1, le=1000)
     batch: int = Field(8, ge=1, le=512)
     lr0: float = Field(0.01, gt=0, le=1)
     lrf: float = Field(0.01, gt=0, le=1)
     momentum: float = Field(0.937, ge=0, lt=1)
     weight_decay: float = Field(0.0005, ge=0, le=0.1)
-    warmup_epochs: float = Field(3.0, ge=0)
+    warmup_epochs: float = Field(1.0, ge=0)
     warmup_bias_lr: float = Field(0.1, ge=0, le=1)
     warmup_momentum: float = Field(0.8, ge=0, lt=1)
     ema_decay: float = Field(0.9999, ge=0, lt=1)
@@ -965,6 +1045,20 @@ class DetectParams(_Section):
     hsv_s: float = Field(0.7, ge=0, le=1)
     hsv_v: float = Field(0.4, ge=0, le=1)
     seed: int = 0
+    data: DetectorDataParams = DetectorDataParams()
+    kfold: KFoldParams = KFoldParams()
+    predict: PredictParams = PredictParams()
+
+    TRAINING_FIELDS: ClassVar[tuple[str, ...]] = ()  # filled below: what decides the weights
+
+    def training(self) -> dict[str, Any]:
+        """The values that decide the trained weights (not the data, folds or inference)."""
+        return self.model_dump(mode="json", include=set(self.TRAINING_FIELDS))
+
+
+DetectParams.TRAINING_FIELDS = tuple(
+    n for n in DetectParams.model_fields if n not in ("data", "kfold", "predict")
+)
 
 
 class Params(_Section):

@@ -135,6 +135,18 @@ TABLES: dict[str, TableSchema] = {
             ),
         ),
         TableSchema(
+            "detections",
+            1,
+            (
+                *_str("image", "class_name"),
+                pa.field("class_id", pa.int64(), nullable=False),
+                *_f64("x0_px", "y0_px", "x1_px", "y1_px", "score"),
+                pa.field("width_px", pa.int64(), nullable=False),
+                pa.field("height_px", pa.int64(), nullable=False),
+                *_str("model"),
+            ),
+        ),
+        TableSchema(
             "seepage",
             1,
             (

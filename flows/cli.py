@@ -43,6 +43,10 @@ SurfaceOpt = Annotated[
     typer.Option("--surface", help="Scan, SfM cloud or mesh (PLY/LAS/XYZ; default EPOCH/scan/scan.ply)."),
 ]
 TablesOpt = Annotated[Path | None, typer.Option("--tables", help="Parquet tables root (default OUT/tables).")]
+WeightsOpt = Annotated[
+    Path | None,
+    typer.Option("--weights", help="Weights (.safetensors + .json sidecar; default detect.predict.weights)."),
+]
 VerboseOpt = Annotated[
     bool,
     typer.Option(
@@ -71,6 +75,12 @@ def _params(path: Path | None) -> Any:
     if path is None and Path("params.yaml").is_file():
         path = Path("params.yaml")
     return load_params(path)
+
+
+def _weights(weights: Path | None, params: Any) -> Path:
+    from damwatch.detect.weights import resolve_weights
+
+    return resolve_weights(weights if weights is not None else params.detect.predict.weights)
 
 
 def _with_options(section: Any, **options: Any) -> Any:
@@ -257,19 +267,33 @@ def localise(
     transform: Annotated[Path, typer.Option("--transform", help="transform.json of the sfm flow.")],
     out: Annotated[Path, typer.Option("--out", help="Output folder.")],
     labels: Annotated[
-        Path | None, typer.Option("--labels", help="YOLO label folder (default EPOCH/labels).")
+        Path | None,
+        typer.Option("--labels", help="YOLO label folder to locate instead of the detector's detections."),
     ] = None,
+    true_labels: Annotated[
+        bool, typer.Option("--true-labels", help="Locate EPOCH/labels (the twin's truth, for scoring).")
+    ] = False,
+    weights: WeightsOpt = None,
     surface: SurfaceOpt = None,
     tables: TablesOpt = None,
     params_file: ParamsOpt = None,
     verbose: VerboseOpt = False,
 ) -> None:
-    """Locate a flight's laser shots and detections in the dam frame; raise the fence's alerts."""
+    """Locate a flight's laser shots and detected people in the dam frame; raise the fence's alerts.
+
+    The trained detector (detect.predict.weights: the shipped model unless you train
+    your own) finds the people, unless --labels or --true-labels give the boxes.
+    """
     from damwatch.damconfig import load_dam_config
+    from damwatch.dataset import EpochData
     from damwatch.transform.io import read_transform
     from flows.localise import localise_flow
 
-    for path, what in ((epoch, "--epoch"), (labels, "--labels")):
+    if true_labels:
+        if labels is not None:
+            raise typer.BadParameter("give --labels or --true-labels, not both")
+        labels = EpochData(epoch).labels
+    for path, what in ((epoch, "--epoch"), (labels, "--labels" if not true_labels else "--true-labels")):
         if path is not None and not path.is_dir():
             raise DamwatchError(f"{path}: no such folder ({what})")
     if surface is not None and not surface.is_file():
@@ -277,9 +301,20 @@ def localise(
     load_dam_config(dam)  # the user's files first: a mistake there needs no flow run
     read_transform(transform)
     params = _params(params_file)
+    model = _weights(weights, params) if labels is None else None  # a missing model: before the flow
     log = LocaliseOutputs(out).log
     with _long_run(log, verbose):
-        res = localise_flow(epoch, dam, transform, out, params, labels=labels, surface=surface, tables=tables)
+        res = localise_flow(
+            epoch, dam, transform, out, params, labels=labels, surface=surface, tables=tables, weights=model
+        )
+    if "detect" in res:
+        d = res["detect"]
+        typer.echo(
+            f"detector {d['model']}: {d['detections']} people in {d['images']} images, "
+            f"{d['seconds_per_image']:.2f} s an image"
+        )
+        for name, reason in d["skipped"].items():
+            typer.echo(f"not searched: {name}: {reason}", err=True)
     for u in res["unlocated"]:
         typer.echo(f"not located: {u['image']} {u['item']}: {u['reason']}", err=True)
     for name, reason in res["put_aside"].items():
@@ -642,6 +677,261 @@ def thermal_detect(
         f"{res['seconds_per_image'] or 0:.2f} s an image → {out}"
     )
     typer.echo(f"full log → {log}")
+
+
+# ============================================================================ detect
+detect_app = typer.Typer(
+    help="The pedestrian detector: data, K-fold, training, scoring, detection, export.",
+    no_args_is_help=True,
+)
+app.add_typer(detect_app, name="detect")
+
+DataOpt = Annotated[
+    list[Path],
+    typer.Option(
+        "--data",
+        help="Dataset: a YOLO folder (data.yaml), a COCO JSON (or a folder with annotations/*.json) "
+        "or a VisDrone-DET folder; repeat to combine.",
+    ),
+]
+SlicedOpt = Annotated[
+    bool | None,
+    typer.Option("--sliced/--whole", help="Tiles of the model's input size, or the whole image letterboxed."),
+]
+
+
+def _existing(paths: list[Path], what: str) -> list[Path]:
+    for path in paths:
+        if not path.exists():
+            raise DamwatchError(f"{path}: no such file or folder ({what})")
+    return paths
+
+
+@detect_app.command("data")
+def detect_data(
+    out: Annotated[Path, typer.Option("--out", help="Folder: OUT/train and OUT/test.")],
+    params_file: ParamsOpt = None,
+    verbose: VerboseOpt = False,
+) -> None:
+    """Render the twin's detector dataset: training images and a test set from another seed."""
+    from damwatch.synth.detector import write_detector_dataset
+
+    params = _params(params_file)
+    d, size = params.detect.data, params.detect.imgsz
+    with _long_run(None, verbose, prefect=False):
+        train = write_detector_dataset(out / "train", n_images=d.images, imgsz=size, seed=d.seed, dam=d.dam)
+        test = write_detector_dataset(
+            out / "test", n_images=d.test_images, imgsz=size, seed=d.test_seed, dam=d.dam, val_fraction=0.0
+        )
+    for name, s in (("train", train), ("test", test)):
+        typer.echo(
+            f"{name}: {s['n_images']} images of {size} px, {s['people_labelled']} people, "
+            f"{s['seconds_total']:.0f} s → {out / name}"
+        )
+
+
+@detect_app.command("kfold")
+def detect_kfold(
+    data: DataOpt,
+    out: Annotated[Path, typer.Option("--out", help="Models folder (OUT/kfold/ is written).")],
+    params_file: ParamsOpt = None,
+    verbose: VerboseOpt = False,
+) -> None:
+    """K-fold cross-validation: folds grouped by scene, one model per fold, mean ± std."""
+    from damwatch.dataset import DetectorModels
+    from flows.detect import kfold_flow
+
+    params = _params(params_file)
+    models = DetectorModels(out)
+    with _long_run(models.log, verbose):
+        res = kfold_flow(_existing(data, "--data"), out, params)
+    for row in res["folds"]:
+        typer.echo(
+            f"fold {row['fold']}: {row['n_train']} train / {row['n_validate']} validate images, "
+            f"mAP50 {row['map50']:.3f}, F1 {row['f1']:.3f}"
+        )
+    s = res["summary"]
+    typer.echo(
+        "mean ± std: "
+        + ", ".join(
+            f"{k} {s[k]['mean']:.3f} ± {s[k]['std'] or 0:.3f}"
+            for k in ("map50", "map50_95", "f1")
+            if s[k]["n"]
+        )
+    )
+    typer.echo(f"→ {models.kfold}; full log → {models.log}")
+
+
+@detect_app.command("train")
+def detect_train(
+    data: DataOpt,
+    out: Annotated[
+        Path, typer.Option("--out", help="Models folder: OUT/detector.safetensors and its record.")
+    ],
+    params_file: ParamsOpt = None,
+    verbose: VerboseOpt = False,
+) -> None:
+    """Train the detector (detect.variant, scale, box_loss, imgsz, epochs …) on every image.
+
+    A killed run, started again, resumes from its last finished epoch to the same weights.
+    """
+    from damwatch.dataset import DetectorModels
+    from flows.detect import train_flow
+
+    params = _params(params_file)
+    models = DetectorModels(out)
+    with _long_run(models.log, verbose):
+        res = train_flow(_existing(data, "--data"), out, params)
+    typer.echo(
+        f"{params.detect.variant}-{params.detect.scale} ({params.detect.box_loss}) on "
+        f"{res['n_images']} images, {res['epochs']} epochs, final loss {res['final_loss']:.3f} "
+        f"→ {res['weights']}"
+    )
+
+
+@detect_app.command("evaluate")
+def detect_evaluate(
+    data: DataOpt,
+    out: Annotated[
+        Path, typer.Option("--out", help="Scores (JSON); the PR curve beside it (OUT_pr.png/.svg).")
+    ],
+    weights: WeightsOpt = None,
+    split: Annotated[
+        str | None, typer.Option("--split", help="A YOLO dataset's split (default: all).")
+    ] = None,
+    sliced: SlicedOpt = False,
+    params_file: ParamsOpt = None,
+) -> None:
+    """Score a model on labelled images: P, R, F1, mAP50, mAP50-95, AP by person size."""
+    from damwatch.detect.evaluate import evaluate_images, evaluation_doc, plot_pr_curve
+    from damwatch.detect.predict import ModelPredictor
+    from damwatch.detect.sources import read_dataset
+    from damwatch.detect.weights import load_model, model_hash, read_sidecar
+    from tasks.detect import EVAL_CONF
+
+    params = _params(params_file)
+    path = _weights(weights, params)
+    model, side = load_model(path), read_sidecar(path)
+    dataset = read_dataset(_existing(data, "--data"), split=split)
+    p = params.detect.predict
+    with _long_run(None, False, prefect=False):
+        ev = evaluate_images(
+            ModelPredictor(model, EVAL_CONF, p.iou_thres, p.max_det),
+            dataset.items,
+            imgsz=int(side["imgsz"]),
+            sliced=bool(sliced),
+            tile=p.tile,
+            overlap_ratio=p.overlap,
+            full_frame=p.full_frame,
+        )
+    for f, reason in [*dataset.skipped, *ev.skipped.items()]:
+        typer.echo(f"skipped: {f}: {reason}", err=True)
+    doc = evaluation_doc(ev.result) | {
+        "weights": str(weights or params.detect.predict.weights),
+        "model": model_hash(path),
+        "variant": side.get("variant"),
+        "imgsz": side.get("imgsz"),
+        "data": [str(d) for d in data],
+        "sliced": bool(sliced),
+        "skipped": len(dataset.skipped) + len(ev.skipped),
+    }
+    from damwatch.atomic import write_json_atomic
+
+    write_json_atomic(doc, out)
+    stem = out.with_name(out.stem + "_pr")
+    plot_pr_curve(
+        ev.result,
+        stem,
+        title=f"{side.get('variant')}-{side.get('scale')} on {', '.join(d.name for d in data)}",
+    )
+    r = ev.result
+    typer.echo(
+        f"{r.n_images} images, {r.n_boxes} people: P {r.precision:.3f} R {r.recall:.3f} F1 {r.f1:.3f} "
+        f"(score ≥ {r.conf_threshold:.2f}), mAP50 {r.map50:.3f}, mAP50-95 {r.map50_95:.3f}; "
+        f"AP50 tiny {r.ap50_tiny:.3f} small {r.ap50_small:.3f} large {r.ap50_large:.3f} → {out}"
+    )
+
+
+@detect_app.command("predict")
+def detect_predict(
+    images: Annotated[Path, typer.Option("--images", help="Folder of images.")],
+    out: Annotated[Path, typer.Option("--out", help="Output folder: OUT/labels/, OUT/detections.parquet.")],
+    weights: WeightsOpt = None,
+    sliced: SlicedOpt = None,
+    params_file: ParamsOpt = None,
+) -> None:
+    """Detect people in a folder of images: YOLO labels with scores and a parquet table."""
+    from damwatch.atomic import atomic_file, write_json_atomic
+    from damwatch.dataset import DetectOutputs
+    from damwatch.detect.infer import predict_folder
+    from damwatch.detect.output import detections_frame
+    from damwatch.detect.predict import ModelPredictor
+    from damwatch.detect.weights import load_model, model_hash, read_sidecar
+
+    if not images.is_dir():
+        raise DamwatchError(f"{images}: no such folder (--images)")
+    params = _params(params_file)
+    p = params.detect.predict
+    p = _with_options(p, sliced=sliced)
+    path = _weights(weights, params)
+    model, side = load_model(path), read_sidecar(path)
+    imgsz = int(side["imgsz"])
+    outputs = DetectOutputs(out)
+    import time
+
+    t0 = time.perf_counter()
+    with _long_run(None, False, prefect=False):
+        done = predict_folder(
+            images,
+            outputs.labels,
+            ModelPredictor(model, p.conf_thres, p.iou_thres, p.max_det),
+            imgsz=imgsz,
+            sliced=p.sliced,
+            tile=p.tile or imgsz,
+            overlap_ratio=p.overlap,
+            full_frame=p.full_frame,
+        )
+    seconds = time.perf_counter() - t0
+    names = {int(k): str(v) for k, v in (side.get("names") or {"0": "person"}).items()}
+    frame = detections_frame(done.detections, done.sizes, names, model_hash(path))
+    with atomic_file(outputs.detections) as fh:
+        frame.to_parquet(fh, index=False)
+    write_json_atomic(
+        {
+            "images": len(done.detections),
+            "detections": len(frame),
+            "skipped": done.skipped,
+            "seconds_per_image": seconds / max(len(done.detections), 1),
+            "weights": str(path),
+            "model": model_hash(path),
+            "detect_predict": p.model_dump(mode="json"),
+        }
+        | params.provenance(),
+        outputs.summary,
+    )
+    for name, reason in done.skipped.items():
+        typer.echo(f"skipped: {name}: {reason}", err=True)
+    per_image = seconds / max(len(done.detections), 1)
+    typer.echo(
+        f"{len(frame)} detections in {len(done.detections)} images "
+        f"({'sliced' if p.sliced else 'whole'}, {per_image:.2f} s an image) → {out}"
+    )
+    if not done.detections and done.skipped:
+        raise DamwatchError(f"{images}: no image could be read")
+
+
+@detect_app.command("export")
+def detect_export(
+    out: Annotated[Path, typer.Option("--out", help="ONNX file to write (its JSON sidecar beside it).")],
+    weights: WeightsOpt = None,
+    params_file: ParamsOpt = None,
+) -> None:
+    """Export a model to ONNX (raw predictions before NMS) and check it against torch."""
+    from damwatch.detect.export import export_onnx
+
+    params = _params(params_file)
+    res = export_onnx(_weights(weights, params), out)
+    typer.echo(f"{res.onnx} (max |onnxruntime − torch| {res.max_abs_diff:.2e})")
 
 
 @app.command("trend")

@@ -1,9 +1,9 @@
 """Flow ``inspect``: one dam's flight end to end, and the scheduled inspections of every dam.
 
 sfm → register → transform fit (or the dam's current transform when the flight has no
-GCPs: a later flight needs none) → localise + fence → thermal (when the flight has
-thermal images) → compare (when it has a laser scan) → seepage trend → the report page →
-``inspection.json``.
+GCPs: a later flight needs none) → detect (the trained detector, sliced) → localise +
+fence → thermal (when the flight has thermal images) → compare (when it has a laser
+scan) → seepage trend → the report page → ``inspection.json``.
 Each stage is its own flow with cached tasks, so a run killed half-way recomputes only
 what was unfinished. A later stage that fails (a user mistake in its inputs) is recorded
 with its reason and the others still run; the inspection is then ``partial``.
@@ -30,6 +30,7 @@ from damwatch.errors import ConfigError, DamwatchError
 from damwatch.params import Params, load_params
 from damwatch.report import write_report
 from flows.compare import compare_flow
+from flows.detect import detect_flow
 from flows.localise import localise_flow
 from flows.sfm import sfm_flow
 from flows.thermal import seepage_trend, thermal_detect_flow
@@ -148,20 +149,32 @@ def inspect_flow(
         }
     }
     surface = flight.scan_if_any() or (run.sfm.cloud if run.sfm.cloud.is_file() else None)
+    detected = _stage(
+        stages,
+        "detect",
+        lambda: detect_flow(
+            flight.images(), run.detect.path, p, dam=cfg.name, epoch=epoch, tables=dam.tables,
+            cache_root=run.cache,
+        ),
+    )  # fmt: skip
+    if detected is not None:
+        stages["detect"] |= {k: detected[k] for k in ("model", "images", "detections", "seconds_per_image")}
+        if not detected["images"]:  # a stage that read nothing failed
+            stages["detect"] |= {
+                "status": "failed",
+                "error": f"no image could be read ({run.detect.summary})",
+            }
+    labels = Path(detected["labels"]) if detected is not None and detected["images"] else None
     located = _stage(
         stages,
         "localise",
         lambda: localise_flow(
-            flight.path, dam_config, transform, run.localise.path, p, labels=flight.labels_if_any(),
+            flight.path, dam_config, transform, run.localise.path, p, labels=labels, detector=False,
             surface=surface, tables=dam.tables, cache_root=run.cache,
         ),
     )  # fmt: skip
     if located is not None:
         stages["localise"] |= _localise_figures(located)
-    stages["detect"] = {
-        "status": "given" if flight.labels_if_any() else "none",
-        "note": "the flight's labels/ folder (YOLO boxes); the trained detector is not in the inspection yet",
-    }
     if flight.thermal.is_dir():
         seepage = _stage(
             stages,

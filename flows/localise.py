@@ -1,8 +1,10 @@
 """Flow ``localise``: a later flight's targets in the dam frame, and the electronic fence.
 
-ingest (metadata) → localise (laser shots and detections through the fitted transform,
-cached by content; it writes its targets under ``cache_root`` and returns where) →
-targets table → fence (this flight's alerts; dwell records and
+ingest (metadata) → detect (the trained detector over the images, unless label files
+are given: :func:`flows.detect.detect_flow`) → localise (laser shots and detections
+through the fitted transform, cached by content; it writes its targets under
+``cache_root`` and returns where) → targets table → fence (this flight's alerts; dwell
+records and
 hotspots over every flight of the dam in the tables) → the files of
 :class:`damwatch.dataset.LocaliseOutputs`::
 
@@ -12,6 +14,8 @@ hotspots over every flight of the dam in the tables) → the files of
     dwell.csv, dwell.geojson        places where people keep appearing
     hotspots.geojson                how often each 5 m cell was visited
     TABLES/targets, alerts, dwell   the parquet tables (by dam and epoch)
+    detect/detect.json, detections.parquet    the detector's run (when it ran)
+    TABLES/detections                the detections table
     CACHE/localise-<hash>/          the localise task's files, by content (OUT/.cache)
 """
 
@@ -30,6 +34,7 @@ from damwatch.damconfig import load_dam_config
 from damwatch.dataset import EpochData, LocaliseOutputs
 from damwatch.fence.geojson import cells_geojson, points_geojson, write_geojson
 from damwatch.params import Params
+from flows.detect import detect_flow
 from tasks.localise import fence_task, localise_task, save_table_task
 
 __all__ = ["localise_flow", "write_fence_outputs"]
@@ -59,6 +64,8 @@ def localise_flow(
     surface: Path | None = None,
     tables: Path | None = None,
     cache_root: Path | None = None,
+    detector: bool = True,
+    weights: Path | None = None,
 ) -> dict[str, Any]:
     """Locate one flight's targets and run the fence over the dam's flights.
 
@@ -75,7 +82,12 @@ def localise_flow(
     params
         Every section (defaults when ``None``).
     labels
-        Folder of YOLO label files; ``EPOCH/labels`` where it exists, else none.
+        Folder of YOLO label files to locate instead of the detector's (the twin's true
+        ``EPOCH/labels``, say, for scoring).
+    detector, weights
+        Without ``labels``: run the detector (``weights``, default
+        ``detect.predict.weights``) over the images and locate what it finds; with
+        ``detector=False``, only the laser shots.
     surface
         Surface model (a laser scan, an SfM cloud or a mesh); ``EPOCH/scan/scan.ply``
         where it exists, else none (then only near-nadir laser shots' detections).
@@ -89,13 +101,19 @@ def localise_flow(
     cfg = load_dam_config(dam_config)
     flight = EpochData(epoch)
     images = flight.images()
-    labels = labels if labels is not None else flight.labels_if_any()
     surface = surface if surface is not None else flight.scan_if_any()
     outputs = LocaliseOutputs(out)
     tables = tables or outputs.tables
     cache_root = cache_root or outputs.cache
     out.mkdir(parents=True, exist_ok=True)
     epoch_id = flight.id
+    detected = None
+    if labels is None and detector:
+        detected = detect_flow(
+            images, outputs.detect, p, dam=cfg.name, epoch=epoch_id, tables=tables, cache_root=cache_root,
+            weights=weights,
+        )  # fmt: skip
+        labels = Path(detected["labels"])
 
     args = (
         images,
@@ -127,6 +145,9 @@ def localise_flow(
         "transform": str(transform_json),
         "surface": str(surface) if surface is not None else None,
         "labels": str(labels) if labels is not None else None,
+        "detections_from": "detector"
+        if detected is not None
+        else ("labels" if labels is not None else "none"),
         "images_used": located["images_used"],
         "targets": len(targets),
         "by_method": {str(k): int(v) for k, v in targets["method"].value_counts().items()},
@@ -135,6 +156,10 @@ def localise_flow(
         "put_aside": details["put_aside"],
         "cached": cached,
     } | p.provenance()
+    if detected is not None:
+        summary["detect"] = {
+            k: detected[k] for k in ("model", "images", "detections", "skipped", "seconds_per_image")
+        }
     if cfg.fence_zones:
         every = store.read(tables, "targets", dam=cfg.name, newest_only=True)
         fenced = fence_task(targets, every, list(cfg.fence_zones), p.fence, p.localise.confidence)

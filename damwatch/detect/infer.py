@@ -19,6 +19,7 @@ from damwatch.detect.letterbox import letterbox
 from damwatch.detect.output import write_yolo_predictions
 from damwatch.detect.sliced import Predictor, sliced_predict
 from damwatch.errors import InputFileError
+from damwatch.progress import advance
 
 __all__ = ["FolderPrediction", "predict_folder", "predict_image"]
 
@@ -98,7 +99,9 @@ def predict_folder(
     if not src.is_dir():
         raise InputFileError(src, "no such folder of images")
     out = FolderPrediction()
-    for path in sorted(p for p in src.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES):
+    paths = sorted(p for p in src.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES)
+    for k, path in enumerate(paths):
+        advance("detect", k, len(paths))
         try:
             image = load_image(path)
         except InputFileError as exc:
@@ -120,4 +123,5 @@ def predict_folder(
         out.sizes[path.name] = (w, h)
         if on_image is not None:
             on_image(path.name)
+    advance("detect", len(paths), len(paths))
     return out

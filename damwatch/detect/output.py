@@ -1,4 +1,5 @@
-"""Detections written as YOLO label files with the score, as the fence's reader takes them.
+"""Detections written as YOLO label files with the score (as the fence's reader takes
+them), and as rows of the ``detections`` table.
 
 One ``NAME.txt`` per image, a line ``class cx cy w h score`` per detection: the box centre
 and size as fractions of the image's width and height, six decimals (what ``yolo predict
@@ -9,13 +10,30 @@ its visible part; one that clips to nothing is dropped.
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from pathlib import Path
 
+import pandas as pd
 from torch import Tensor
 
 from damwatch.atomic import atomic_file
 
-__all__ = ["format_yolo_lines", "write_yolo_predictions"]
+__all__ = ["DETECTION_COLUMNS", "detections_frame", "format_yolo_lines", "write_yolo_predictions"]
+
+DETECTION_COLUMNS = (
+    "image",
+    "class_name",
+    "class_id",
+    "x0_px",
+    "y0_px",
+    "x1_px",
+    "y1_px",
+    "score",
+    "width_px",
+    "height_px",
+    "model",
+)
+"""The ``detections`` table's own columns, in order."""
 
 
 def format_yolo_lines(dets: Tensor, width: int, height: int) -> list[str]:
@@ -39,3 +57,50 @@ def write_yolo_predictions(path: str | Path, dets: Tensor, width: int, height: i
     text = "".join(f"{line}\n" for line in format_yolo_lines(dets, width, height))
     with atomic_file(path, durable=False) as fh:
         fh.write(text.encode("utf-8"))
+
+
+def detections_frame(
+    detections: Mapping[str, Tensor],
+    sizes: Mapping[str, tuple[int, int]],
+    names: Mapping[int, str],
+    model: str,
+) -> pd.DataFrame:
+    """The ``detections`` table's rows (:data:`damwatch.store.TABLES`): one per detection,
+    images in name order, boxes clipped to the image, pixels.
+
+    Parameters
+    ----------
+    detections
+        Image file name → ``(n, 6)`` ``x0, y0, x1, y1, score, class``, its pixels.
+    sizes
+        Image file name → ``(width, height)``.
+    names
+        Class id → name.
+    model
+        The weights' hash (``model`` column).
+    """
+    rows: list[dict[str, object]] = []
+    for image in sorted(detections):
+        width, height = sizes[image]
+        dets = detections[image].double()
+        for bx0, by0, bx1, by1, score, cls in dets.tolist():
+            x0, x1 = min(max(bx0, 0.0), width), min(max(bx1, 0.0), width)
+            y0, y1 = min(max(by0, 0.0), height), min(max(by1, 0.0), height)
+            if x1 <= x0 or y1 <= y0:
+                continue
+            rows.append(
+                {
+                    "image": image,
+                    "class_name": names.get(int(cls), str(int(cls))),
+                    "class_id": int(cls),
+                    "x0_px": x0,
+                    "y0_px": y0,
+                    "x1_px": x1,
+                    "y1_px": y1,
+                    "score": score,
+                    "width_px": int(width),
+                    "height_px": int(height),
+                    "model": model,
+                }
+            )
+    return pd.DataFrame(rows, columns=DETECTION_COLUMNS)

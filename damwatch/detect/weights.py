@@ -13,6 +13,7 @@ variant, scale or class count are refused with a message, never half-loaded.
 
 from __future__ import annotations
 
+import hashlib
 import json
 from pathlib import Path
 from typing import Any
@@ -29,8 +30,10 @@ from damwatch.errors import ConfigError, InputFileError
 __all__ = [
     "FORMAT",
     "load_model",
+    "model_hash",
     "read_sidecar",
     "read_tensors",
+    "resolve_weights",
     "sidecar_path",
     "state_tensors",
     "write_tensors",
@@ -140,3 +143,37 @@ def load_model(path: str | Path, *, variant: str | None = None, imgsz: int | Non
 def state_tensors(module: torch.nn.Module, prefix: str) -> dict[str, Tensor]:
     """A module's state dict with every key prefixed (for :func:`write_tensors`)."""
     return {f"{prefix}{k}": v for k, v in module.state_dict().items()}
+
+
+_HOME = Path(__file__).resolve().parents[2]
+"""damwatch's own folder (the repository, in an editable install): where the shipped
+``data/models/detector.safetensors`` lies."""
+
+
+def resolve_weights(spec: str | Path) -> Path:
+    """The weights file ``spec`` names: as given when absolute or found from the working
+    folder, else under damwatch's own folder (the shipped model).
+
+    Raises
+    ------
+    InputFileError
+        Found in neither place; the message says how to get a model.
+    """
+    path = Path(spec)
+    if path.is_absolute() or path.is_file():
+        if not path.is_file():
+            raise InputFileError(path, "no such weights file (train one: damwatch detect train)")
+        return path
+    shipped = _HOME / path
+    if shipped.is_file():
+        return shipped
+    raise InputFileError(
+        path,
+        f"no such weights file here or in {_HOME}; train one (damwatch detect train, or dvc repro) "
+        "or point detect.predict.weights / --weights at yours",
+    )
+
+
+def model_hash(path: str | Path) -> str:
+    """The first 16 hex digits of the weights file's SHA-256: which model made a detection."""
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()[:16]

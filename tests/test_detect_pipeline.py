@@ -1,0 +1,264 @@
+"""The detector as a product: scoring a model on a dataset, K-fold bookkeeping, the
+detections table, the model looked up where it is shipped, and `damwatch detect` run as a
+user runs it (predict and evaluate; train and kfold are flows, in test_flow_detect.py)."""
+
+from __future__ import annotations
+
+import json
+import math
+import subprocess
+import sys
+from collections.abc import Iterator
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pandas as pd
+import pytest
+import torch
+
+from damwatch import store
+from damwatch.detect.data import LabelledImage
+from damwatch.detect.evaluate import evaluate_images, evaluation_doc, labels_px
+from damwatch.detect.kfold import fold_indices, image_keys, summarise_folds
+from damwatch.detect.model import build_model
+from damwatch.detect.output import DETECTION_COLUMNS, detections_frame
+from damwatch.detect.weights import model_hash, resolve_weights, state_tensors, write_tensors
+from damwatch.errors import ConfigError, InputFileError
+
+SIZE = 64
+
+
+@pytest.fixture(autouse=True)
+def _one_thread() -> Iterator[None]:
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(before)
+
+
+def _write_yolo(
+    root: Path, boxes_per_image: list[list[tuple[float, float, float, float]]]
+) -> list[LabelledImage]:
+    """Images of SIZE px with the given normalised ``cx, cy, w, h`` boxes; a YOLO dataset."""
+    (root / "images" / "train").mkdir(parents=True)
+    (root / "labels" / "train").mkdir(parents=True)
+    (root / "data.yaml").write_text("names: [person]\ntrain: images/train\n")
+    items = []
+    for i, boxes in enumerate(boxes_per_image):
+        img = root / "images" / "train" / f"{i:03d}.png"
+        cv2.imwrite(str(img), np.full((SIZE, SIZE, 3), 100, np.uint8))
+        lines = "".join(f"0 {cx} {cy} {w} {h}\n" for cx, cy, w, h in boxes)
+        (root / "labels" / "train" / f"{i:03d}.txt").write_text(lines)
+        items.append(LabelledImage(img, np.array([[0, *b] for b in boxes], np.float32).reshape(-1, 5)))
+    return items
+
+
+def test_labels_in_pixels() -> None:
+    item = LabelledImage(Path("x.png"), np.array([[0, 0.5, 0.25, 0.2, 0.1]], np.float32))
+    got = labels_px(item, 200, 100)
+    assert torch.allclose(got, torch.tensor([[0.0, 80.0, 20.0, 120.0, 30.0]]))
+
+
+def test_a_perfect_and_a_blind_detector_score_one_and_zero(tmp_path: Path) -> None:
+    items = _write_yolo(tmp_path / "d", [[(0.5, 0.5, 0.25, 0.5)], [(0.25, 0.25, 0.125, 0.25)], []])
+    truth = {it.image.name: labels_px(it, SIZE, SIZE) for it in items}
+    order = iter(items)
+
+    def perfect(batch: torch.Tensor) -> list[torch.Tensor]:  # the labels themselves, score 0.9
+        gt = truth[next(order).image.name]
+        return [torch.cat((gt[:, 1:], torch.full((len(gt), 1), 0.9), gt[:, :1]), 1) for _ in batch]
+
+    ev = evaluate_images(perfect, items, imgsz=SIZE)
+    r = ev.result
+    assert (r.n_images, r.n_boxes) == (3, 2)
+    assert r.map50 == pytest.approx(1.0) and r.map50_95 == pytest.approx(1.0)
+    assert (r.precision, r.recall, r.f1) == (pytest.approx(1.0), pytest.approx(1.0), pytest.approx(1.0))
+    assert r.fp_per_background_image == 0.0
+    doc = evaluation_doc(r)
+    assert set(doc) >= {"precision", "recall", "f1", "map50", "map50_95", "ap50_tiny", "ap50_small"}
+    assert doc["ap50_large"] is None  # no person ≥ 32 px: null, not NaN, in the JSON
+    json.dumps(doc, allow_nan=False)
+
+    blind = evaluate_images(lambda b: [torch.zeros(0, 6) for _ in b], items, imgsz=SIZE).result
+    assert blind.map50 == 0.0 and blind.recall == 0.0
+
+
+def test_an_unreadable_image_is_named_and_the_rest_scored(tmp_path: Path) -> None:
+    items = _write_yolo(tmp_path / "d", [[(0.5, 0.5, 0.25, 0.5)], [(0.5, 0.5, 0.25, 0.5)]])
+    items[1].image.write_bytes(b"not an image")
+    ev = evaluate_images(lambda b: [torch.zeros(0, 6) for _ in b], items, imgsz=SIZE)
+    assert ev.result.n_images == 1 and list(ev.skipped) == ["001.png"]
+    assert "cannot decode" in ev.skipped["001.png"]
+
+
+def test_fold_indices_and_their_summary() -> None:
+    splits = fold_indices([0, 1, 2, 0, 1, 2, 0], 3)
+    assert splits[0] == ([1, 2, 4, 5], [0, 3, 6])
+    assert all(sorted(t + v) == list(range(7)) for t, v in splits)
+    with pytest.raises(ConfigError, match="fold 2 of 3 has no images"):
+        fold_indices([0, 1, 0, 1], 3)
+    with pytest.raises(ConfigError, match="outside"):
+        fold_indices([0, 5], 2)
+    rows = [{"map50": 0.5, "f1": 0.4}, {"map50": 0.7, "f1": None}, {"map50": 0.6, "f1": float("nan")}]
+    s = summarise_folds(rows, keys=("map50", "f1"))
+    assert s["map50"]["mean"] == pytest.approx(0.6) and s["map50"]["std"] == pytest.approx(0.1)
+    assert s["map50"]["n"] == 3 and (s["map50"]["min"], s["map50"]["max"]) == (0.5, 0.7)
+    assert s["f1"] == {"mean": 0.4, "std": None, "min": 0.4, "max": 0.4, "n": 1}
+
+
+def test_image_keys_do_not_depend_on_where_the_data_lies(tmp_path: Path) -> None:
+    for base in ("a", "b"):
+        items = _write_yolo(tmp_path / base / "twin", [[], []])
+        keys = image_keys([i.image for i in items], [tmp_path / base / "twin"])
+        assert keys == ["twin/images/train/000.png", "twin/images/train/001.png"]
+    coco = tmp_path / "coco"
+    (coco / "annotations").mkdir(parents=True)
+    (coco / "images").mkdir()
+    (coco / "images" / "x.jpg").write_bytes(b"")
+    assert image_keys([coco / "images" / "x.jpg"], [coco / "annotations" / "i.json"]) == ["coco/images/x.jpg"]
+    with pytest.raises(ConfigError, match="not inside"):
+        image_keys([tmp_path / "elsewhere.png"], [tmp_path / "a" / "twin"])
+
+
+def test_detections_table_rows_are_clipped_and_stored(tmp_path: Path) -> None:
+    dets = {
+        "B.JPG": torch.tensor([[-5.0, 10.0, 20.0, 40.0, 0.8, 0.0], [90.0, 5.0, 120.0, 9.0, 0.3, 0.0]]),
+        "A.JPG": torch.zeros(0, 6),
+        "C.JPG": torch.tensor([[150.0, 10.0, 160.0, 20.0, 0.9, 0.0]]),  # wholly outside: dropped
+    }
+    sizes = {"A.JPG": (100, 50), "B.JPG": (100, 50), "C.JPG": (100, 50)}
+    frame = detections_frame(dets, sizes, {0: "person"}, "abc123")
+    assert list(frame.columns) == list(DETECTION_COLUMNS)
+    assert frame["image"].tolist() == ["B.JPG", "B.JPG"]
+    assert frame.iloc[0][["x0_px", "y0_px", "x1_px", "y1_px"]].tolist() == [0.0, 10.0, 20.0, 40.0]
+    assert frame.iloc[1]["x1_px"] == 100.0 and frame.iloc[1]["class_name"] == "person"
+    store.append(tmp_path, "detections", frame, dam="d", epoch="e1", crs="", frame="image", producer="abc123")
+    back = store.read(tmp_path, "detections", dam="d")
+    assert len(back) == 2 and set(back["model"]) == {"abc123"}
+
+
+def _random_weights(path: Path, variant: str = "yolov8", imgsz: int = SIZE) -> Path:
+    model = build_model(variant, "n", 1, seed=0)
+    side = {
+        "variant": variant,
+        "scale": "n",
+        "nc": 1,
+        "imgsz": imgsz,
+        "box_loss": "ciou",
+        "names": {"0": "person"},
+    }
+    write_tensors(path, state_tensors(model, "model."), side)
+    return path
+
+
+def test_weights_are_found_here_then_where_damwatch_lies(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    w = _random_weights(tmp_path / "m.safetensors")
+    monkeypatch.chdir(tmp_path)
+    assert resolve_weights("m.safetensors") == Path("m.safetensors")
+    assert resolve_weights(w) == w
+    assert resolve_weights("pyproject.toml").name == "pyproject.toml"  # damwatch's own folder
+    with pytest.raises(InputFileError, match="damwatch detect train"):
+        resolve_weights("nowhere/detector.safetensors")
+    assert model_hash(w) == model_hash(tmp_path / "m.safetensors") and len(model_hash(w)) == 16
+
+
+def damwatch(*args: str, cwd: Path) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(
+        [sys.executable, "-m", "flows.cli", *args],
+        capture_output=True,
+        text=True,
+        cwd=cwd,
+        timeout=300,
+        check=False,
+    )
+
+
+def test_detect_predict_and_evaluate_as_a_user_runs_them(tmp_path: Path) -> None:
+    weights = _random_weights(tmp_path / "w.safetensors")
+    data = tmp_path / "data"
+    _write_yolo(data, [[(0.5, 0.5, 0.25, 0.5)], [(0.3, 0.3, 0.2, 0.4)], []])
+    images = data / "images" / "train"
+    (images / "broken.jpg").write_bytes(b"\xff\xd8 truncated")
+    out = tmp_path / "pred"
+    r = damwatch(
+        "detect",
+        "predict",
+        "--weights",
+        str(weights),
+        "--images",
+        str(images),
+        "--out",
+        str(out),
+        "--whole",
+        cwd=tmp_path,
+    )
+    assert r.returncode == 0, r.stderr
+    assert "skipped: broken.jpg" in r.stderr and "Traceback" not in r.stderr
+    labels = sorted(p.name for p in (out / "labels").iterdir())
+    assert labels == ["000.txt", "001.txt", "002.txt"]
+    table = pd.read_parquet(out / "detections.parquet")
+    assert list(table.columns) == list(DETECTION_COLUMNS)
+    for line in (out / "labels" / "000.txt").read_text().splitlines():
+        assert len(line.split()) == 6  # class cx cy w h score
+    summary = json.loads((out / "detect.json").read_text())
+    assert summary["images"] == 3 and "broken.jpg" in summary["skipped"]
+
+    e = tmp_path / "E.json"
+    r = damwatch(
+        "detect", "evaluate", "--weights", str(weights), "--data", str(data), "--out", str(e), cwd=tmp_path
+    )
+    assert r.returncode == 0, r.stderr
+    doc = json.loads(e.read_text())
+    for key in ("precision", "recall", "f1", "map50", "map50_95", "ap50_tiny", "ap50_small", "ap50_large"):
+        assert key in doc and (doc[key] is None or 0.0 <= doc[key] <= 1.0)
+    assert (doc["n_images"], doc["n_boxes"]) == (3, 2)
+    assert (tmp_path / "E_pr.png").is_file() and (tmp_path / "E_pr.svg").is_file()
+
+
+@pytest.mark.parametrize(
+    ("setup", "message"),
+    [
+        ("missing", "no such weights file"),
+        ("pickle", "not a readable safetensors file"),
+        ("no_images", "no such folder (--images)"),
+    ],
+)
+def test_detect_user_mistakes_are_one_line(tmp_path: Path, setup: str, message: str) -> None:
+    images = tmp_path / "imgs"
+    images.mkdir()
+    weights = _random_weights(tmp_path / "w.safetensors")
+    if setup == "missing":
+        weights = tmp_path / "none.safetensors"
+    elif setup == "pickle":
+        torch.save({"x": torch.zeros(1)}, weights)  # a pickle where safetensors belong: never loaded
+    elif setup == "no_images":
+        images = tmp_path / "nope"
+    r = damwatch(
+        "detect",
+        "predict",
+        "--weights",
+        str(weights),
+        "--images",
+        str(images),
+        "--out",
+        str(tmp_path / "o"),
+        cwd=tmp_path,
+    )
+    assert r.returncode == 1, r.stdout + r.stderr
+    assert message in r.stderr and "Traceback" not in r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1
+
+
+def test_weights_of_another_imgsz_are_refused_by_evaluate(tmp_path: Path) -> None:
+    """A model is used at the input size it was trained at: its sidecar says which."""
+    from damwatch.detect.weights import load_model
+
+    w = _random_weights(tmp_path / "w.safetensors", imgsz=96)
+    with pytest.raises(ConfigError, match="imgsz 96, not 64"):
+        load_model(w, imgsz=64)
+    with pytest.raises(ConfigError, match="variant 'yolov8', not 'dam'"):
+        load_model(w, variant="dam")
+    assert math.isfinite(float(load_model(w).stride.max()))
