@@ -29,13 +29,13 @@ import pandas as pd
 from _common import machine, write_result
 
 from damwatch.damconfig import load_dam_config
-from damwatch.dataset import DamData, SfmOutputs
+from damwatch.dataset import DamData, EpochData, SfmOutputs
 from damwatch.fence.zones import Fence
 from damwatch.params import Params, load_params
 from damwatch.synth.remeasure import remeasurement_report
 from damwatch.synth.twin import label_owners, write_twin
 from damwatch.transform.io import read_transform
-from flows.prefect_server import configure_prefect
+from flows.prefect_server import configure_prefect, prefect_server
 
 SUMMARY_KEYS = (
     "mean_abs_dxy_m",
@@ -131,7 +131,11 @@ def run_dam(dam: str, work: Path, params: Params, per_gcp: int) -> dict[str, Any
     rem_s = time.perf_counter() - t0
     loc_out = work / f"{dam}-localise"
     t0 = time.perf_counter()
-    summary = localise_flow(epoch, data.dam_config, sfm_out.transform, loc_out, params)
+    # the twin's true boxes: this measures placing people, not finding them (detect_end_to_end.py)
+    labels = EpochData(epoch).labels_if_any()
+    summary = localise_flow(
+        epoch, data.dam_config, sfm_out.transform, loc_out, params, labels=labels, detector=False
+    )
     loc_s = time.perf_counter() - t0
     return {
         "twin": str(twin),
@@ -162,7 +166,8 @@ def main() -> None:
     args = ap.parse_args()
     params = load_params(args.params)
     args.work.mkdir(parents=True, exist_ok=True)
-    results = {dam: run_dam(dam, args.work, params, args.per_gcp) for dam in args.dams}
+    with prefect_server():
+        results = {dam: run_dam(dam, args.work, params, args.per_gcp) for dam in args.dams}
     doc = {
         "benchmark": "remeasure",
         "machine": machine(),

@@ -31,7 +31,7 @@ from damwatch.sfm.gcps import read_gcp_table
 from damwatch.sfm.observations import gcp_observations, marker_names
 from damwatch.synth.truth import read_true_cameras
 from damwatch.synth.twin import write_twin
-from flows.prefect_server import configure_prefect
+from flows.prefect_server import configure_prefect, prefect_server
 
 os.environ.setdefault("PREFECT_HOME", tempfile.mkdtemp(prefix="damwatch-prefect-"))
 configure_prefect()
@@ -100,7 +100,8 @@ def main() -> None:
         params = base.model_copy(update={"sfm": base.sfm.model_copy(update={"registration": reg})})
         out = SfmOutputs(args.work / f"out-{args.profile}-{source}")
         t0 = time.perf_counter()
-        sfm_flow(epoch.path, twin.dam_config, out.path, params)
+        with prefect_server():
+            sfm_flow(epoch.path, twin.dam_config, out.path, params)
         results[source] = camera_errors(twin, out) | {"seconds": round(time.perf_counter() - t0, 1)}
         print(source, {k: results[source][k] for k in ("rmse_3d_m", "max_3d_m", "share_below_1cm")})
     doc = {
