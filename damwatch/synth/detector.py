@@ -10,12 +10,21 @@ varies from image to image, each drawn from the seed:
   to −30°, any azimuth; the focal length in pixels (wide camera resampled, or the zoom
   camera at one of :data:`ZOOM_FOCALS_MM` resampled) chosen so that a standing person
   at the aim point would be 4–150 px tall (log-uniform, at most 0.6 × ``imgsz``);
-* the light (sun elevation 20–75°, any bearing, ambient 0.2–0.5), the texture seed,
-  sensor noise, a slight blur in some images and the JPEG quality;
+* the light (sun elevation 20–75°, any bearing, ambient 0.2–0.5; people and
+  distractors cast shadows from that sun), the exposure (×0.7–1.4, log-uniform) and
+  the light's colour temperature against the camera's 5500 K white balance
+  (4800–7000 K), the texture seed, sensor noise, a slight blur in some images and the
+  JPEG quality; each recorded in ``meta.csv``;
 * the people: none in ~15 % of images (background), else 1–12, standing or walking,
-  where the camera looks (more often on the crest, slopes, toe and banks), some in
-  groups or behind a distractor; posts, bushes and boulders in ~80 % of images; GCP
-  boards on the crest in some.
+  in drawn clothes (:class:`~damwatch.synth.objects.Clothing`: hi-vis workers, casual
+  tops and trousers of distinct colours, hair or hard hats), where the camera looks
+  (more often on the crest, slopes, toe and banks), some in groups or behind a
+  distractor; posts, bushes and boulders in ~80 % of images; GCP boards on the crest in
+  some.
+
+The pixels round each person and distractor and its shadow are supersampled (4 or 9
+jittered rays averaged in linear light, :func:`damwatch.synth.render.supersample_map`);
+``meta.csv`` gives their share of the image (``supersampled_share``).
 
 Layout (``OUT`` is the folder given)::
 
@@ -39,7 +48,7 @@ import math
 import re
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -56,7 +65,7 @@ from damwatch.dataset import DetectorData
 from damwatch.synth.layout import ZONES, standing_height, zone_box
 from damwatch.synth.markers import GcpMarker, layout_gcps
 from damwatch.synth.objects import ObjectKind, PlacedObject, make_distractor, make_person
-from damwatch.synth.render import render_rgb
+from damwatch.synth.render import colour_temperature_gains, render_rgb, supersample_map
 from damwatch.synth.scene import (
     GROUND_MATERIALS,
     PRESETS,
@@ -70,6 +79,8 @@ from damwatch.synth.twin import object_albedo, person_boxes, seeded_rng, write_c
 __all__ = [
     "AMBIENT_RANGE",
     "BACKGROUND_FRACTION",
+    "COLOUR_TEMPERATURE_RANGE_K",
+    "EXPOSURE_RANGE",
     "HEIGHT_RANGE_M",
     "IMGSZ_RANGE",
     "MAX_PEOPLE",
@@ -99,6 +110,10 @@ PERSON_PX_RANGE = (4.0, 150.0)
 """Aimed-for height of a standing person at the aim point, pixels (log-uniform)."""
 SUN_ELEVATION_RANGE_DEG = (20.0, 75.0)
 AMBIENT_RANGE = (0.2, 0.5)
+EXPOSURE_RANGE = (0.7, 1.4)
+"""Factor on the image's linear light (drawn log-uniform): about ±½ stop."""
+COLOUR_TEMPERATURE_RANGE_K = (4800.0, 7000.0)
+"""Colour temperature of the light, kelvin (uniform), seen with a 5500 K white balance."""
 BACKGROUND_FRACTION = 0.15
 """Share of images drawn without people."""
 MAX_PEOPLE = 12
@@ -520,15 +535,8 @@ def _in_front(
     if foot is None:
         return None
     shift = foot - proto.footpoint_m
-    return PlacedObject(
-        name,
-        kind,
-        proto.vertices_m + shift,
-        proto.triangles,
-        proto.colours,
-        foot,
-        proto.centre_m + shift,
-        proto.height_m,
+    return replace(
+        proto, vertices_m=proto.vertices_m + shift, footpoint_m=foot, centre_m=proto.centre_m + shift
     )
 
 
@@ -660,6 +668,9 @@ class DetectorSample:
         Quality to code the image with.
     meta
         The image's row of ``meta.csv`` (without ``image`` and ``split``).
+    rays_per_pixel
+        Colour rays averaged into each pixel, shape (imgsz, imgsz), uint8: 4 or 9 round
+        the people, distractors and their shadows, 1 elsewhere.
     """
 
     index: int
@@ -670,6 +681,7 @@ class DetectorSample:
     distractors: list[PlacedObject]
     jpeg_quality: int
     meta: dict[str, Any]
+    rays_per_pixel: NDArray[np.uint8]
 
     def label_lines(self) -> list[str]:
         """YOLO lines ``0 cx cy w h`` (normalised to the image size), one per labelled person."""
@@ -736,6 +748,8 @@ def render_detector_sample(world: DetectorWorld, index: int, imgsz: int) -> Dete
     blur = float(light.uniform(0.4, 1.0)) if light.random() < _BLUR_FRACTION else 0.0
     quality = int(light.integers(80, 96))
     boards = light.random() < _MARKER_FRACTION
+    exposure = float(math.exp(light.uniform(*np.log(EXPOSURE_RANGE))))
+    kelvin = float(light.uniform(*COLOUR_TEMPERATURE_RANGE_K))
 
     objects_rng = seeded_rng(seed, _OBJECTS, index)
     background = bool(objects_rng.random() < BACKGROUND_FRACTION)
@@ -747,12 +761,16 @@ def render_detector_sample(world: DetectorWorld, index: int, imgsz: int) -> Dete
     objects = people + distractors
     full_scene, first = scene.with_objects([(o.vertices_m, o.triangles) for o in objects])
     e, b = math.radians(elevation), math.radians(bearing)
+    sun = (math.sin(b) * math.cos(e), math.cos(b) * math.cos(e), math.sin(e))
     render = render_rgb(
         full_scene,
         view.intrinsics,
         view.pose,
-        sun_dir=(math.sin(b) * math.cos(e), math.cos(b) * math.cos(e), math.sin(e)),
+        sun_dir=sun,
         ambient=ambient,
+        subpixel=supersample_map(view.intrinsics, view.pose, objects, scene=scene, sun_dir=sun),
+        exposure=exposure,
+        white_balance=colour_temperature_gains(kelvin),
         texture_seed=texture_seed,
         noise_rng=seeded_rng(seed, _NOISE, index),
         noise_sigma_dn=noise_sigma,
@@ -812,6 +830,9 @@ def render_detector_sample(world: DetectorWorld, index: int, imgsz: int) -> Dete
         "sun_elevation_deg": round(elevation, 3),
         "sun_bearing_deg": round(bearing, 3),
         "ambient": round(ambient, 4),
+        "exposure": round(exposure, 4),
+        "colour_temperature_k": round(kelvin, 1),
+        "supersampled_share": round(float((render.rays_per_pixel > 1).mean()), 5),
         "texture_seed": texture_seed,
         "noise_sigma_dn": round(noise_sigma, 3),
         "blur_sigma_px": round(blur, 3),
@@ -824,7 +845,9 @@ def render_detector_sample(world: DetectorWorld, index: int, imgsz: int) -> Dete
         "min_box_h_px": min(heights) if heights else "",
         "max_box_h_px": max(heights) if heights else "",
     }
-    return DetectorSample(index, view, image, truths, people, distractors, quality, meta)
+    return DetectorSample(
+        index, view, image, truths, people, distractors, quality, meta, render.rays_per_pixel
+    )
 
 
 # ---------------------------------------------------------------------- dataset
@@ -1019,6 +1042,7 @@ def write_detector_dataset(
         "height_above_ground_m": _stats([float(r["height_above_ground_m"]) for r in meta_rows]),
         "pitch_deg": _stats([float(r["pitch_deg"]) for r in meta_rows]),
         "focal_px": _stats([float(r["fx_px"]) for r in meta_rows]),
+        "supersampled_share": _stats([float(r["supersampled_share"]) for r in meta_rows]),
     }
     # timings differ run to run: keep them out of the file, which must be byte-identical
     write_json_atomic(summary, data.summary)

@@ -4,22 +4,43 @@ One ray per pixel centre (or ``supersample²`` per pixel for the colour), bent b
 camera's lens distortion, so that the image is what the distorted camera sees: a local
 point projected with :func:`damwatch.camera.project` lands where it appears. Colours are
 procedural albedos of the hit points (:mod:`damwatch.synth.texture`), lit by a sun
-(Lambert, with cast shadows) and a sky ambient term; optional Gaussian sensor noise from
-a Generator passed in. The same inputs give byte-identical outputs.
+(Lambert, with cast shadows: one occlusion ray toward the sun per colour ray, against
+everything in the scene, people and distractors too) and a sky ambient term; optional
+Gaussian sensor noise from a Generator passed in. The same inputs give byte-identical
+outputs.
+
+**Supersampling where the people are.** A person a few pixels tall aliases badly with
+one ray per pixel. :func:`supersample_map` marks the pixels whose footprint may touch a
+small object — the bounding box of its projected vertices plus a margin, and the convex
+hull of it and its shadow on the ground, plus the margin — with a number of rays per
+axis (3 for objects under 32 px tall, 2 for larger ones); :func:`render_rgb` casts
+``n × n`` jittered-stratified sub-pixel rays (:func:`subpixel_offsets`) in those pixels,
+each with its own texture look-up and shadow ray, and averages them **in linear light**:
+the shaded values are display-coded like the albedos, so each is decoded with the sRGB
+curve (:func:`decode_srgb`), the mean taken and coded back (:func:`encode_srgb`) — what a
+sensor integrating radiance over the pixel would record. Every other pixel keeps its one
+centre ray and is bit-identical to a render without the map; the geometry outputs
+(depth, material, triangle) always come from the centre rays, so boxes taken from them
+are those of the person's visible pixels and never include the shadow.
+
+**Exposure and white balance** (the detector dataset varies them) scale the image in
+linear light after the supersampling; at their defaults the image is untouched.
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
+import cv2
 import numpy as np
 import open3d as o3d
 from numpy.random import Generator
 from numpy.typing import ArrayLike, NDArray
 
-from damwatch.camera import Intrinsics, Pose, pixel_rays
+from damwatch.camera import Intrinsics, Pose, pixel_rays, project
+from damwatch.synth.objects import PlacedObject
 from damwatch.synth.scene import DamScene, SceneError
 from damwatch.synth.texture import TextureParams, albedo
 
@@ -30,7 +51,13 @@ __all__ = [
     "PixelCast",
     "RenderResult",
     "cast_pixels",
+    "colour_temperature_gains",
+    "decode_srgb",
+    "encode_srgb",
+    "ray_colours",
     "render_rgb",
+    "subpixel_offsets",
+    "supersample_map",
 ]
 
 FloatArray = NDArray[np.float64]
@@ -47,6 +74,10 @@ SKY_RGB = (178, 200, 228)
 
 _SHADOW_OFFSET_M = 0.02  # lift of shadow-ray origins off the surface, ≫ float32 spacing at 300 m
 _MIN_COS_INCIDENCE = 0.05
+_SMALL_OBJECT_PX = 32.0  # objects shorter than this in the image get 3 × 3 rays a pixel, others 2 × 2
+_SHADOW_STEPS = 48  # samples along a vertex's shadow ray when finding where it meets the ground
+_SHADOW_REACH = 6.0  # longest shadow considered, in object heights (beyond: a grazing sun)
+_JITTER_SEED = 0x5EED
 
 
 @dataclass(frozen=True, eq=False)
@@ -67,6 +98,9 @@ class RenderResult:
         Hit point of each pixel-centre ray, local frame, shape (H, W, 3), metres; NaN for sky.
     triangle
         Index of the scene triangle under each pixel centre, shape (H, W), int64; -1 for sky.
+    rays_per_pixel
+        Colour rays averaged into each pixel, shape (H, W), uint8: ``supersample²``, or
+        ``n²`` where a :func:`supersample_map` asked for ``n`` per axis.
     """
 
     image: NDArray[np.uint8]
@@ -74,6 +108,7 @@ class RenderResult:
     material: NDArray[np.uint8]
     hits_m: FloatArray
     triangle: NDArray[np.int64]
+    rays_per_pixel: NDArray[np.uint8]
 
 
 AlbedoOverride = Callable[[FloatArray, NDArray[np.int64]], tuple[NDArray[np.bool_], FloatArray]]
@@ -157,6 +192,9 @@ def render_rgb(
     sky_rgb: tuple[int, int, int] = SKY_RGB,
     batch_rays: int = 1 << 20,
     albedo_override: AlbedoOverride | None = None,
+    subpixel: NDArray[np.uint8] | None = None,
+    exposure: float = 1.0,
+    white_balance: tuple[float, float, float] = (1.0, 1.0, 1.0),
 ) -> RenderResult:
     """Render the scene as seen by a (distorted) camera.
 
@@ -188,6 +226,15 @@ def render_rgb(
         Rays cast at once (bounds memory; does not change the result).
     albedo_override
         Colours that replace the texture where it says so (see :data:`AlbedoOverride`).
+    subpixel
+        Rays per axis in each pixel, shape (H, W), uint8 (:func:`supersample_map`): where
+        it is ``n ≥ 2`` the colour is the linear-light mean of ``n²`` jittered rays
+        (:func:`subpixel_offsets`) instead; 0 and 1 leave the pixel as it is.
+    exposure
+        Factor on the image's linear light (1: as rendered), positive.
+    white_balance
+        Factors on the linear red, green and blue (:func:`colour_temperature_gains`),
+        positive.
 
     Returns
     -------
@@ -198,18 +245,23 @@ def render_rgb(
     SceneError
         If a parameter is out of range.
     """
-    sun = np.asarray(sun_dir, dtype=np.float64).reshape(-1)
-    if sun.shape != (3,) or not np.isfinite(sun).all() or sun[2] <= 0:
-        raise SceneError(f"sun_dir {sun.tolist()} must be a finite 3-vector pointing up (z > 0)")
-    sun /= np.linalg.norm(sun)
+    sun = _check_light(sun_dir, ambient)
     if not (isinstance(supersample, int) and 1 <= supersample <= 8):
         raise SceneError(f"supersample {supersample} must be a whole number in 1…8")
-    if not 0.0 <= ambient <= 1.0:
-        raise SceneError(f"ambient {ambient} must lie in [0, 1]")
     if noise_sigma_dn < 0:
         raise SceneError(f"noise_sigma_dn {noise_sigma_dn} must not be negative")
     if batch_rays < 1:
         raise SceneError(f"batch_rays {batch_rays} must be positive")
+    if subpixel is not None and (
+        subpixel.shape != (intrinsics.height, intrinsics.width) or int(np.max(subpixel, initial=0)) > 8
+    ):
+        raise SceneError(
+            f"subpixel map of shape {subpixel.shape} must be (H, W) = "
+            f"{(intrinsics.height, intrinsics.width)} with at most 8 rays per axis"
+        )
+    gains = np.asarray(white_balance, dtype=np.float64) * float(exposure)
+    if gains.shape != (3,) or not (np.isfinite(gains).all() and (gains > 0).all()):
+        raise SceneError(f"exposure {exposure} and white_balance {white_balance} must be positive")
 
     h, w = intrinsics.height, intrinsics.width
     uv = intrinsics.pixel_centres()
@@ -226,6 +278,10 @@ def render_rgb(
     colour = np.zeros((n_pix, 3))
     offsets = (np.arange(supersample) + 0.5) / supersample - 0.5
     sub = [(du, dv) for dv in offsets for du in offsets]
+    rays = np.full(n_pix, len(sub), dtype=np.uint8)
+
+    def shade(cast: _Cast, per_px: float) -> FloatArray:
+        return _shade(rc, cast, sun, ambient, shadows, per_px, texture, sky, albedo_override)
 
     chunk = max(1, batch_rays // len(sub))
     for start in range(0, n_pix, chunk):
@@ -236,21 +292,275 @@ def render_rgb(
         hits[sl] = centre.points
         triangle[sl] = centre.triangle
         if supersample == 1:
-            colour[sl] = _shade(rc, centre, sun, ambient, shadows, rad_per_px, texture, sky, albedo_override)
+            colour[sl] = shade(centre, rad_per_px)
             continue
         acc = np.zeros((uv[sl].shape[0], 3))
         for du, dv in sub:
-            cast = _cast(rc, scene, intrinsics, pose, uv[sl] + np.array([du, dv]))
-            acc += _shade(rc, cast, sun, ambient, shadows, rad_per_px, texture, sky, albedo_override)
-        colour[sl] = acc / len(sub)
+            acc += decode_srgb(
+                shade(_cast(rc, scene, intrinsics, pose, uv[sl] + np.array([du, dv])), rad_per_px)
+            )
+        colour[sl] = encode_srgb(acc / len(sub))
 
+    if subpixel is not None:
+        flat = subpixel.reshape(-1)
+        for n in range(2, 9):
+            idx = np.flatnonzero(flat == n)
+            if idx.size == 0:
+                continue
+            step = max(1, batch_rays // (n * n))
+            for start in range(0, idx.size, step):
+                px = idx[start : start + step]
+                sub_uv = (uv[px][:, None, :] + subpixel_offsets(px, n)).reshape(-1, 2)
+                shaded = shade(_cast(rc, scene, intrinsics, pose, sub_uv), _rad_per_ray(intrinsics, n))
+                colour[px] = encode_srgb(decode_srgb(shaded).reshape(px.size, n * n, 3).mean(axis=1))
+            rays[idx] = n * n
+
+    if not (gains == 1.0).all():
+        colour = encode_srgb(np.clip(decode_srgb(colour) * gains, 0.0, 1.0))
     img = colour.reshape(h, w, 3) * 255.0
     if noise_rng is not None and noise_sigma_dn > 0:
         img = img + noise_rng.normal(0.0, noise_sigma_dn, img.shape)
     image = np.clip(np.rint(img), 0, 255).astype(np.uint8)
     return RenderResult(
-        image, depth.reshape(h, w), material.reshape(h, w), hits.reshape(h, w, 3), triangle.reshape(h, w)
+        image,
+        depth.reshape(h, w),
+        material.reshape(h, w),
+        hits.reshape(h, w, 3),
+        triangle.reshape(h, w),
+        rays.reshape(h, w),
     )
+
+
+def ray_colours(
+    scene: DamScene,
+    intrinsics: Intrinsics,
+    pose: Pose,
+    uv: ArrayLike,
+    *,
+    rays_per_axis: int = 1,
+    sun_dir: ArrayLike = DEFAULT_SUN_DIR,
+    texture_seed: int = 0,
+    ambient: float = 0.35,
+    shadows: bool = True,
+    sky_rgb: tuple[int, int, int] = SKY_RGB,
+    albedo_override: AlbedoOverride | None = None,
+) -> FloatArray:
+    """Colours of single rays through image points, shaded as :func:`render_rgb` shades them.
+
+    Parameters
+    ----------
+    scene, intrinsics, pose
+        As for :func:`render_rgb`.
+    uv
+        Image points (corner convention), shape (n, 2), pixels.
+    rays_per_axis
+        The rays' share of a pixel, ``1 / rays_per_axis`` along each axis: it sets the
+        footprint that band-limits the texture (a sub-pixel ray of a supersampled pixel
+        looks at a finer footprint).
+    sun_dir, texture_seed, ambient, shadows, sky_rgb, albedo_override
+        As for :func:`render_rgb`.
+
+    Returns
+    -------
+    ndarray, shape (n, 3)
+        Display-coded RGB in [0, 1], before exposure, noise and rounding.
+    """
+    sun = _check_light(sun_dir, ambient)
+    rc = scene.raycasting_scene()
+    points = np.asarray(uv, dtype=np.float64).reshape(-1, 2)
+    return _shade(
+        rc,
+        _cast(rc, scene, intrinsics, pose, points),
+        sun,
+        ambient,
+        shadows,
+        _rad_per_ray(intrinsics, rays_per_axis),
+        TextureParams.for_geometry(scene.geometry, seed=texture_seed),
+        np.asarray(sky_rgb, dtype=np.float64) / 255.0,
+        albedo_override,
+    )
+
+
+def _check_light(sun_dir: ArrayLike, ambient: float) -> FloatArray:
+    """The unit vector toward the sun; refuses a sun below the horizon or an ambient out of [0, 1]."""
+    sun = np.asarray(sun_dir, dtype=np.float64).reshape(-1)
+    if sun.shape != (3,) or not np.isfinite(sun).all() or sun[2] <= 0:
+        raise SceneError(f"sun_dir {sun.tolist()} must be a finite 3-vector pointing up (z > 0)")
+    if not 0.0 <= ambient <= 1.0:
+        raise SceneError(f"ambient {ambient} must lie in [0, 1]")
+    return np.asarray(sun / np.linalg.norm(sun), dtype=np.float64)
+
+
+def _rad_per_ray(intrinsics: Intrinsics, rays_per_axis: int) -> float:
+    """Angle a sub-pixel ray stands for, radians (a pixel's, divided by the rays per axis)."""
+    return 1.0 / math.sqrt(intrinsics.fx * intrinsics.fy) / rays_per_axis
+
+
+def decode_srgb(values: ArrayLike) -> FloatArray:
+    """Display-coded values in [0, 1] (sRGB curve) to linear light, same shape."""
+    v = np.clip(np.asarray(values, dtype=np.float64), 0.0, 1.0)
+    return np.where(v <= 0.04045, v / 12.92, ((v + 0.055) / 1.055) ** 2.4)
+
+
+def encode_srgb(linear: ArrayLike) -> FloatArray:
+    """Linear light in [0, 1] to display-coded values (sRGB curve), same shape."""
+    v = np.clip(np.asarray(linear, dtype=np.float64), 0.0, 1.0)
+    return np.where(v <= 0.0031308, 12.92 * v, 1.055 * v ** (1.0 / 2.4) - 0.055)
+
+
+def colour_temperature_gains(kelvin: float, reference_k: float = 5500.0) -> tuple[float, float, float]:
+    """Linear RGB factors of light of one colour temperature seen with a camera balanced for another.
+
+    The ratio of Planck's law at 610, 550 and 465 nm (the sRGB primaries' rough centres)
+    between the two temperatures, scaled to keep the luminance (Rec. 709 weights): below
+    the reference the image turns warmer (more red, less blue), above it cooler.
+
+    Parameters
+    ----------
+    kelvin
+        Colour temperature of the light, kelvin, positive.
+    reference_k
+        Temperature the camera's white balance is set for, kelvin.
+    """
+    if not (kelvin > 0 and reference_k > 0):
+        raise SceneError(f"colour temperatures {kelvin} K, {reference_k} K must be positive")
+    lam = np.array([610e-9, 550e-9, 465e-9])
+    c2 = 1.438777e-2  # second radiation constant h·c/k, m·K
+
+    def planck(t: float) -> FloatArray:
+        return np.asarray(1.0 / (lam**5 * np.expm1(c2 / (lam * t))), dtype=np.float64)
+
+    g = planck(kelvin) / planck(reference_k)
+    g /= float(np.dot([0.2126, 0.7152, 0.0722], g))
+    return float(g[0]), float(g[1]), float(g[2])
+
+
+def subpixel_offsets(pixels: ArrayLike, n: int) -> FloatArray:
+    """Jittered-stratified sub-pixel ray positions of pixels, relative to their centres.
+
+    Each pixel is cut into ``n × n`` equal cells and one position is drawn in each cell
+    by an integer hash of the (flat, row-major) pixel index and the cell, so a pixel's
+    rays do not depend on which other pixels are supersampled.
+
+    Parameters
+    ----------
+    pixels
+        Flat pixel indices ``row · W + col``, shape (m,), non-negative.
+    n
+        Rays per axis, ≥ 1.
+
+    Returns
+    -------
+    ndarray, shape (m, n², 2)
+        ``(du, dv)`` offsets in pixels, each in [−0.5, 0.5); cells row-major.
+    """
+    p = np.asarray(pixels, dtype=np.uint64).reshape(-1)
+    cell = np.arange(n * n, dtype=np.uint64)
+    key = (p[:, None] * np.uint64(n * n) + cell[None, :]) * np.uint64(2)
+    ju, jv = _uniform_hash(key), _uniform_hash(key + np.uint64(1))
+    cu = (cell % np.uint64(n)).astype(np.float64)
+    cv = (cell // np.uint64(n)).astype(np.float64)
+    du = (cu[None, :] + ju) / n - 0.5
+    dv = (cv[None, :] + jv) / n - 0.5
+    return np.stack([du, dv], axis=-1)
+
+
+def _uniform_hash(key: NDArray[np.uint64]) -> FloatArray:
+    """Values in [0, 1) from 64-bit keys (a SplitMix64 finaliser), same shape."""
+    with np.errstate(over="ignore"):
+        z = key + np.uint64(_JITTER_SEED) * np.uint64(0x9E3779B97F4A7C15)
+        z = (z ^ (z >> np.uint64(30))) * np.uint64(0xBF58476D1CE4E5B9)
+        z = (z ^ (z >> np.uint64(27))) * np.uint64(0x94D049BB133111EB)
+        z = z ^ (z >> np.uint64(31))
+    return np.asarray((z >> np.uint64(11)).astype(np.float64) / float(1 << 53), dtype=np.float64)
+
+
+def supersample_map(
+    intrinsics: Intrinsics,
+    pose: Pose,
+    objects: Sequence[PlacedObject],
+    *,
+    scene: DamScene | None = None,
+    sun_dir: ArrayLike | None = None,
+    margin_px: int = 2,
+) -> NDArray[np.uint8]:
+    """Rays per axis for the pixels around small objects and their shadows.
+
+    For each object in front of the camera: the bounding box of its projected vertices
+    grown by ``margin_px`` on each side, and — with ``scene`` and ``sun_dir`` — the
+    convex hull of those vertices and of where each vertex's shadow meets the ground
+    (marched along ``-sun_dir`` over :meth:`DamScene.surface_height`, at most
+    :data:`_SHADOW_REACH` object heights), grown by the margin. Those pixels get 3 rays
+    per axis if the object's box is under 32 px tall, else 2 (the larger where objects
+    overlap); all others 0.
+
+    Parameters
+    ----------
+    intrinsics, pose
+        The camera.
+    objects
+        People and distractors in the scene.
+    scene
+        The ground the shadows fall on; without it (or ``sun_dir``) only the objects.
+    sun_dir
+        Direction toward the sun, local frame, shape (3,), pointing up.
+    margin_px
+        Pixels added round each region (a pixel's footprint, the distortion's bending of
+        straight edges between vertices).
+
+    Returns
+    -------
+    ndarray of uint8, shape (H, W)
+        For :func:`render_rgb`'s ``subpixel``.
+    """
+    h, w = intrinsics.height, intrinsics.width
+    out = np.zeros((h, w), dtype=np.uint8)
+    sun = None if sun_dir is None else np.asarray(sun_dir, dtype=np.float64).reshape(3)
+    if sun is not None:
+        sun = sun / np.linalg.norm(sun)
+    big = 4 * max(h, w)  # far-off points are clamped: OpenCV draws in int32
+    for obj in objects:
+        uv, _, front = project(intrinsics, pose, obj.vertices_m)
+        if not front.any():
+            continue
+        pts = uv[front]
+        lo, hi = pts.min(axis=0), pts.max(axis=0)
+        if hi[0] < -margin_px or hi[1] < -margin_px or lo[0] > w + margin_px or lo[1] > h + margin_px:
+            continue
+        n = 3 if hi[1] - lo[1] < _SMALL_OBJECT_PX else 2
+        region = np.zeros((h, w), dtype=np.uint8)
+        x0, y0 = (max(math.floor(v) - margin_px, 0) for v in lo)
+        x1, y1 = (math.ceil(v) + margin_px for v in hi)
+        region[y0 : max(y1, 0), x0 : max(x1, 0)] = 1
+        if scene is not None and sun is not None and sun[2] > 0:
+            ground = _shadow_points(scene, obj, sun)
+            if ground.size:
+                g_uv, _, g_front = project(intrinsics, pose, ground)
+                hull_pts = np.vstack([pts, g_uv[g_front]])
+                hull = cv2.convexHull(np.clip(np.rint(hull_pts), -big, big).astype(np.int32))
+                cv2.fillConvexPoly(region, hull, 1)
+                cv2.polylines(region, [hull], True, 1, thickness=2 * margin_px + 1)
+        np.maximum(out, region * np.uint8(n), out=out)
+    return out
+
+
+def _shadow_points(scene: DamScene, obj: PlacedObject, sun: FloatArray) -> FloatArray:
+    """Where the shadow of each vertex of ``obj`` meets the ground, shape (m, 3), metres.
+
+    Each vertex's ray toward ``-sun`` is sampled at :data:`_SHADOW_STEPS` points up to
+    :data:`_SHADOW_REACH` object heights across the ground; the first sample below the
+    ground is taken (or the last, for a ray that runs off along a slope). Vertices off
+    the scene's ground are left out.
+    """
+    v = obj.vertices_m
+    reach = _SHADOW_REACH * max(obj.height_m, 0.1) / max(float(np.hypot(sun[0], sun[1])), 1e-3)
+    t = np.linspace(0.0, reach, _SHADOW_STEPS)
+    path = v[:, None, :] - t[None, :, None] * sun[None, None, :]  # (n_v, steps, 3)
+    ground = scene.surface_height(path[..., 0], path[..., 1])
+    below = path[..., 2] <= ground
+    first = np.where(below.any(axis=1), below.argmax(axis=1), _SHADOW_STEPS - 1)
+    pts = path[np.arange(len(v)), first]
+    return np.asarray(pts[np.isfinite(ground[np.arange(len(v)), first])], dtype=np.float64)
 
 
 def _cast(

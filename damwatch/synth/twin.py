@@ -42,7 +42,7 @@ from damwatch.synth.flight import PROFILES, Capture, FlightProfile, plan_flight
 from damwatch.synth.layout import place_distractors, place_people, seepage_patches
 from damwatch.synth.markers import GcpMarker, layout_gcps, marker_albedo
 from damwatch.synth.objects import PlacedObject
-from damwatch.synth.render import AlbedoOverride, render_rgb
+from damwatch.synth.render import DEFAULT_SUN_DIR, AlbedoOverride, render_rgb, supersample_map
 from damwatch.synth.scan import default_stations, simulate_scan, write_las, write_ply
 from damwatch.synth.scene import DamGeometry, DamScene, build_scene
 from damwatch.synth.sensors import TrueCamera, observe, survey_gcps
@@ -199,11 +199,12 @@ def object_albedo(markers: list[GcpMarker], objects: list[PlacedObject], n_groun
     markers
         GCP boards printed on the ground triangles.
     objects
-        The objects in the order they were added with :meth:`DamScene.with_objects`.
+        The objects in the order they were added with :meth:`DamScene.with_objects`;
+        each paints its own hits (:meth:`PlacedObject.albedo`: people their clothes).
     n_ground
         Number of triangles of the scene before the objects.
     """
-    colours = np.concatenate([o.colours for o in objects] or [np.zeros((0, 3))])
+    first = np.cumsum([n_ground] + [len(o.triangles) for o in objects])
 
     def albedo(points: FloatArray, triangles: NDArray[np.int64]) -> tuple[NDArray[np.bool_], FloatArray]:
         if markers:
@@ -212,7 +213,11 @@ def object_albedo(markers: list[GcpMarker], objects: list[PlacedObject], n_groun
         else:
             on_board, rgb = np.zeros(len(points), dtype=bool), np.zeros((len(points), 3))
         is_object = triangles >= n_ground
-        rgb[is_object] = colours[triangles[is_object] - n_ground]
+        if is_object.any():
+            owner = np.searchsorted(first, triangles, side="right") - 1
+            for k in np.unique(owner[is_object]):
+                sel = np.flatnonzero(is_object & (owner == k))
+                rgb[sel] = objects[k].albedo(points[sel], triangles[sel] - first[k])
         return on_board | is_object, rgb
 
     return albedo
@@ -288,7 +293,12 @@ def render_epoch(
     world: TwinWorld, content: EpochContent, dam: DamData, *, log: Callable[[str], None], scan: bool = True
 ) -> EpochFiles:
     """Render and write one epoch's images, metadata, labels, GCP file and (with ``scan``) laser scan
-    into ``dam``'s folder of the epoch."""
+    into ``dam``'s folder of the epoch.
+
+    The RGB images are lit by the renderer's default sun (the same in every epoch, so the
+    ground looks alike for SfM); the pixels round each person and distractor and its
+    shadow are supersampled (:func:`damwatch.synth.render.supersample_map`), the others
+    keep one ray each. Labels are the people's visible pixels (:func:`person_boxes`)."""
     folder = dam.epoch(content.epoch)
     p = world.params
     cam = world.profile.rgb_camera()
@@ -302,11 +312,20 @@ def render_epoch(
     drift = drift_offsets(
         len(content.captures), p.seepage.drift_k, seeded_rng(p.seed, _NOISE, content.index, 1)
     )
+    objects = content.people + content.distractors
     for k, cap in enumerate(content.captures):
         pose = Pose.from_gimbal(cap.center_m, cap.azimuth_deg, cap.pitch_deg, cap.roll_deg)
         img_rng = seeded_rng(p.seed, _IMAGE, content.index, k)
+        # the flight's sun is the renderer's default; only the pixels round the people and
+        # distractors (and their shadows) are supersampled, the rest are as one ray gives them
         rgb = render_rgb(
-            content.scene, cam, pose, texture_seed=p.seed, albedo_override=overlay, noise_rng=img_rng
+            content.scene,
+            cam,
+            pose,
+            texture_seed=p.seed,
+            albedo_override=overlay,
+            noise_rng=img_rng,
+            subpixel=supersample_map(cam, pose, objects, scene=content.scene, sun_dir=DEFAULT_SUN_DIR),
         )
         name = f"{cap.name}_W.JPG"
         laser = _laser_range(content.scene, pose) if cap.target is not None else None
