@@ -154,6 +154,7 @@ def test_a_person_shades_the_ground_on_the_anti_sun_side(ground: DamScene, perso
         lum_without = empty.image[rows, cols].astype(float).sum(axis=1)
         if darker:
             assert (lum_with < 0.8 * lum_without).all()
+            assert (ss[rows, cols] == 3).all()  # a small person's shadow is supersampled too
         else:
             np.testing.assert_array_equal(lum_with, lum_without)
 

@@ -486,13 +486,14 @@ def supersample_map(
 ) -> NDArray[np.uint8]:
     """Rays per axis for the pixels around small objects and their shadows.
 
-    For each object in front of the camera: the bounding box of its projected vertices
-    grown by ``margin_px`` on each side, and — with ``scene`` and ``sun_dir`` — the
-    convex hull of those vertices and of where each vertex's shadow meets the ground
-    (marched along ``-sun_dir`` over :meth:`DamScene.surface_height`, at most
-    :data:`_SHADOW_REACH` object heights), grown by the margin. Those pixels get 3 rays
-    per axis if the object's box is under 32 px tall, else 2 (the larger where objects
-    overlap); all others 0.
+    For each object in front of the camera: the bounding box of its projected vertices,
+    grown by ``margin_px`` on each side, gets 3 rays per axis if it is under 32 px tall,
+    else 2 (the larger where objects overlap); all other pixels 0. With ``scene`` and
+    ``sun_dir``, so does its shadow: each triangle's shadow on the ground (its vertices
+    marched along ``-sun_dir`` over :meth:`DamScene.surface_height`, at most
+    :data:`_SHADOW_REACH` object heights), filled and grown by the margin — all of it for
+    an object under 32 px, only the band of ``margin_px`` either side of its outline for
+    a larger one (a large shadow's inside is plain ground that one ray renders well).
 
     Parameters
     ----------
@@ -506,61 +507,81 @@ def supersample_map(
         Direction toward the sun, local frame, shape (3,), pointing up.
     margin_px
         Pixels added round each region (a pixel's footprint, the distortion's bending of
-        straight edges between vertices).
+        straight edges between vertices), ≥ 1.
 
     Returns
     -------
     ndarray of uint8, shape (H, W)
         For :func:`render_rgb`'s ``subpixel``.
     """
+    if margin_px < 1:
+        raise SceneError(f"margin_px {margin_px} must be at least 1")
     h, w = intrinsics.height, intrinsics.width
     out = np.zeros((h, w), dtype=np.uint8)
     sun = None if sun_dir is None else np.asarray(sun_dir, dtype=np.float64).reshape(3)
     if sun is not None:
         sun = sun / np.linalg.norm(sun)
-    big = 4 * max(h, w)  # far-off points are clamped: OpenCV draws in int32
+    kernel = np.ones((2 * margin_px + 1, 2 * margin_px + 1), dtype=np.uint8)
     for obj in objects:
         uv, _, front = project(intrinsics, pose, obj.vertices_m)
         if not front.any():
             continue
-        pts = uv[front]
-        lo, hi = pts.min(axis=0), pts.max(axis=0)
-        if hi[0] < -margin_px or hi[1] < -margin_px or lo[0] > w + margin_px or lo[1] > h + margin_px:
-            continue
-        n = 3 if hi[1] - lo[1] < _SMALL_OBJECT_PX else 2
-        region = np.zeros((h, w), dtype=np.uint8)
+        lo, hi = uv[front].min(axis=0), uv[front].max(axis=0)
+        n = np.uint8(3 if hi[1] - lo[1] < _SMALL_OBJECT_PX else 2)
         x0, y0 = (max(math.floor(v) - margin_px, 0) for v in lo)
-        x1, y1 = (math.ceil(v) + margin_px for v in hi)
-        region[y0 : max(y1, 0), x0 : max(x1, 0)] = 1
-        if scene is not None and sun is not None and sun[2] > 0:
-            ground = _shadow_points(scene, obj, sun)
-            if ground.size:
-                g_uv, _, g_front = project(intrinsics, pose, ground)
-                hull_pts = np.vstack([pts, g_uv[g_front]])
-                hull = cv2.convexHull(np.clip(np.rint(hull_pts), -big, big).astype(np.int32))
-                cv2.fillConvexPoly(region, hull, 1)
-                cv2.polylines(region, [hull], True, 1, thickness=2 * margin_px + 1)
-        np.maximum(out, region * np.uint8(n), out=out)
+        x1, y1 = (min(math.ceil(v) + margin_px, size) for v, size in zip(hi, (w, h), strict=True))
+        if x1 > x0 and y1 > y0:
+            np.maximum(out[y0:y1, x0:x1], n, out=out[y0:y1, x0:x1])
+        if scene is None or sun is None or sun[2] <= 0:
+            continue
+        s_uv, _, s_front = project(intrinsics, pose, _shadow_points(scene, obj, sun))
+        tris = obj.triangles[s_front[obj.triangles].all(axis=1)]
+        if tris.size == 0:
+            continue
+        corners = s_uv[tris]  # (m, 3, 2)
+        lo, hi = corners.reshape(-1, 2).min(axis=0), corners.reshape(-1, 2).max(axis=0)
+        pad = margin_px + 1
+        x0, y0 = (max(math.floor(v) - pad, 0) for v in lo)
+        x1, y1 = (min(math.ceil(v) + pad, size) for v, size in zip(hi, (w, h), strict=True))
+        if x1 <= x0 or y1 <= y0:
+            continue
+        # the shadow in a window round it (far-off corners clamped: OpenCV draws in int32)
+        fill = np.zeros((y1 - y0, x1 - x0), dtype=np.uint8)
+        big = 4 * max(h, w)
+        polys = np.clip(np.rint(corners - [x0, y0]), -big, big).astype(np.int32)
+        for tri in polys:  # one by one: fillPoly on a list would cancel where triangles overlap
+            cv2.fillConvexPoly(fill, tri, 1)
+        grown = cv2.dilate(fill, kernel)
+        region = grown if n == 3 else grown & (1 - cv2.erode(fill, kernel))
+        window = out[y0:y1, x0:x1]
+        np.maximum(window, region * n, out=window)
     return out
 
 
 def _shadow_points(scene: DamScene, obj: PlacedObject, sun: FloatArray) -> FloatArray:
-    """Where the shadow of each vertex of ``obj`` meets the ground, shape (m, 3), metres.
+    """Where the shadow of each vertex of ``obj`` meets the ground, shape (n_v, 3), metres.
 
     Each vertex's ray toward ``-sun`` is sampled at :data:`_SHADOW_STEPS` points up to
-    :data:`_SHADOW_REACH` object heights across the ground; the first sample below the
-    ground is taken (or the last, for a ray that runs off along a slope). Vertices off
-    the scene's ground are left out.
+    :data:`_SHADOW_REACH` object heights across the ground, and the crossing interpolated
+    between the last sample above the ground and the first below it (a ray that runs off
+    along a slope ends at its last sample). NaN rows for vertices whose shadow leaves the
+    scene's ground.
     """
     v = obj.vertices_m
     reach = _SHADOW_REACH * max(obj.height_m, 0.1) / max(float(np.hypot(sun[0], sun[1])), 1e-3)
     t = np.linspace(0.0, reach, _SHADOW_STEPS)
     path = v[:, None, :] - t[None, :, None] * sun[None, None, :]  # (n_v, steps, 3)
-    ground = scene.surface_height(path[..., 0], path[..., 1])
-    below = path[..., 2] <= ground
+    above = path[..., 2] - scene.surface_height(path[..., 0], path[..., 1])  # NaN off the ground
+    rows = np.arange(len(v))
+    below = above <= 0
     first = np.where(below.any(axis=1), below.argmax(axis=1), _SHADOW_STEPS - 1)
-    pts = path[np.arange(len(v)), first]
-    return np.asarray(pts[np.isfinite(ground[np.arange(len(v)), first])], dtype=np.float64)
+    prev = np.maximum(first - 1, 0)
+    a0, a1 = above[rows, prev], above[rows, first]
+    share = np.where((first > 0) & (a0 > a1), a0 / np.where(a0 > a1, a0 - a1, 1.0), 1.0)
+    t_hit = t[prev] + np.clip(share, 0.0, 1.0) * (t[first] - t[prev])
+    pts = v - t_hit[:, None] * sun[None, :]
+    pts[~np.isfinite(a1)] = np.nan
+    return np.asarray(pts, dtype=np.float64)
 
 
 def _cast(
