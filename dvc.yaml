@@ -2,7 +2,8 @@
 # (a Prefect flow); the twin's detector images, the K-fold cross-validation, the model to
 # use and its scores on a held-out test set. Every stage runs a damwatch command and
 # params.yaml feeds both; `dvc repro` re-runs the stages whose inputs, params or code
-# changed. The detector's data, folds, weights and scores are small and kept in git
+# changed (the code that computes a stage's outputs: the twin, the detector's modules;
+# not the orchestration in tasks/ and flows/, nor ONNX export). The detector's data, folds, weights and scores are small and kept in git
 # (cache: false), so a fresh clone has the shipped model and `dvc status` can check it.
 stages:
   synth:
@@ -35,9 +36,26 @@ stages:
     cmd: damwatch detect kfold --data data/detector/train --out data/models
     deps:
       - data/detector/train
-      - damwatch/detect
-      - tasks/detect.py
-      - flows/detect.py
+      - damwatch/detect/layers
+      - damwatch/detect/models
+      - damwatch/detect/model.py
+      - damwatch/detect/boxes.py
+      - damwatch/detect/assigner.py
+      - damwatch/detect/loss.py
+      - damwatch/detect/augment.py
+      - damwatch/detect/train.py
+      - damwatch/detect/fit.py
+      - damwatch/detect/data.py
+      - damwatch/detect/sources.py
+      - damwatch/detect/letterbox.py
+      - damwatch/detect/weights.py
+      - damwatch/detect/kfold.py
+      - damwatch/detect/evaluate.py
+      - damwatch/detect/metrics.py
+      - damwatch/detect/predict.py
+      - damwatch/detect/nms.py
+      - damwatch/detect/infer.py
+      - damwatch/detect/sliced.py
     params:
       - detect.kfold
       - params.yaml: &training  # what decides the weights (DetectParams.TRAINING_FIELDS)
@@ -80,9 +98,26 @@ stages:
     deps:
       - data/detector/train
       - data/models/kfold/kfold.json
-      - damwatch/detect
-      - tasks/detect.py
-      - flows/detect.py
+      - damwatch/detect/layers
+      - damwatch/detect/models
+      - damwatch/detect/model.py
+      - damwatch/detect/boxes.py
+      - damwatch/detect/assigner.py
+      - damwatch/detect/loss.py
+      - damwatch/detect/augment.py
+      - damwatch/detect/train.py
+      - damwatch/detect/fit.py
+      - damwatch/detect/data.py
+      - damwatch/detect/sources.py
+      - damwatch/detect/letterbox.py
+      - damwatch/detect/weights.py
+      - damwatch/detect/kfold.py
+      - damwatch/detect/evaluate.py
+      - damwatch/detect/metrics.py
+      - damwatch/detect/predict.py
+      - damwatch/detect/nms.py
+      - damwatch/detect/infer.py
+      - damwatch/detect/sliced.py
     params:
       - params.yaml: *training
     outs:
@@ -94,7 +129,7 @@ stages:
       - data/models/metrics.csv:
           cache: false
           x: epoch
-          y: [loss, box, cls, dfl]
+          y: loss
   evaluate:
     cmd: damwatch detect evaluate --weights data/models/detector.safetensors --data data/detector/test
       --out data/models/evaluation.json
@@ -102,7 +137,26 @@ stages:
       - data/models/detector.safetensors
       - data/models/detector.json
       - data/detector/test
-      - damwatch/detect
+      - damwatch/detect/layers
+      - damwatch/detect/models
+      - damwatch/detect/model.py
+      - damwatch/detect/boxes.py
+      - damwatch/detect/assigner.py
+      - damwatch/detect/loss.py
+      - damwatch/detect/augment.py
+      - damwatch/detect/train.py
+      - damwatch/detect/fit.py
+      - damwatch/detect/data.py
+      - damwatch/detect/sources.py
+      - damwatch/detect/letterbox.py
+      - damwatch/detect/weights.py
+      - damwatch/detect/kfold.py
+      - damwatch/detect/evaluate.py
+      - damwatch/detect/metrics.py
+      - damwatch/detect/predict.py
+      - damwatch/detect/nms.py
+      - damwatch/detect/infer.py
+      - damwatch/detect/sliced.py
     params:
       - detect.predict.iou_thres
       - detect.predict.max_det

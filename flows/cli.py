@@ -920,6 +920,49 @@ def detect_predict(
         raise DamwatchError(f"{images}: no image could be read")
 
 
+@detect_app.command("ablate")
+def detect_ablate(
+    data: DataOpt,
+    test: Annotated[
+        list[Path], typer.Option("--test", help="Test set (formats as --data); repeat to combine.")
+    ],
+    out: Annotated[Path, typer.Option("--out", help="The comparison (JSON).")],
+    config: Annotated[
+        list[str] | None,
+        typer.Option(
+            "--config",
+            help="VARIANT:BOX_LOSS to train (repeatable; default the paper's four: "
+            "yolov8:ciou yolov8-p2:ciou dam:ciou dam:wiou3).",
+        ),
+    ] = None,
+    params_file: ParamsOpt = None,
+    verbose: VerboseOpt = False,
+) -> None:
+    """Train chosen variants on the same data and budget; score them on one test set (Tables 2/4)."""
+    from flows.detect import ablation_flow
+
+    chosen = config or ["yolov8:ciou", "yolov8-p2:ciou", "dam:ciou", "dam:wiou3"]
+    configs = []
+    for c in chosen:
+        variant, _, loss = c.partition(":")
+        if variant not in ("yolov8", "yolov8-p2", "dam") or loss not in ("ciou", "wiou3"):
+            raise typer.BadParameter(
+                f"{c!r}: VARIANT:BOX_LOSS, VARIANT yolov8|yolov8-p2|dam, BOX_LOSS ciou|wiou3",
+                param_hint="--config",
+            )
+        configs.append((variant, loss))
+    params = _params(params_file)
+    with _long_run(out.with_suffix(".log"), verbose):
+        doc = ablation_flow(_existing(data, "--data"), _existing(test, "--test"), configs, out, params)
+    for r in doc["rows"]:
+        typer.echo(
+            f"{r['variant']:<10} {r['box_loss']:<6} mAP50 {r['map50']:.3f} ({r['map50_minus_first']:+.3f}) "
+            f"mAP50-95 {r['map50_95']:.3f} F1 {r['f1']:.3f} AP50 tiny {r['ap50_tiny'] or 0:.3f} "
+            f"small {r['ap50_small'] or 0:.3f}, {r['seconds']:.0f} s"
+        )
+    typer.echo(f"→ {out}")
+
+
 @detect_app.command("export")
 def detect_export(
     out: Annotated[Path, typer.Option("--out", help="ONNX file to write (its JSON sidecar beside it).")],

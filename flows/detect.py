@@ -1,5 +1,5 @@
-"""Flows ``detect`` (people in a flight's images), ``detector-kfold`` (cross-validation)
-and ``detector-train`` (the model to use).
+"""Flows ``detect`` (people in a flight's images), ``detector-kfold`` (cross-validation),
+``detector-train`` (the model to use) and ``detector-ablation`` (variants compared).
 
 detect: a flight's images → ``detect`` task (cached by content: the images, the weights,
 the settings) → :class:`damwatch.dataset.DetectOutputs` (``detect.json``,
@@ -35,7 +35,7 @@ from damwatch.detect.weights import read_sidecar, read_tensors, resolve_weights,
 from damwatch.params import Params
 from tasks.detect import detect_task, train_task
 
-__all__ = ["detect_flow", "kfold_flow", "train_flow"]
+__all__ = ["ablation_flow", "detect_flow", "kfold_flow", "train_flow"]
 
 
 @flow(name="detect", persist_result=False)
@@ -170,3 +170,65 @@ def train_flow(
         "final_loss": res["history"][-1]["loss"],
         "n_images": res["n_train"],
     }
+
+
+@flow(name="detector-ablation", persist_result=False)
+def ablation_flow(
+    data: list[Path],
+    test: list[Path],
+    configs: list[tuple[str, str]],
+    out: Path,
+    params: Params | None = None,
+    cache_root: Path | None = None,
+) -> dict[str, Any]:
+    """Train each ``(variant, box_loss)`` on the same images with the same budget and seed
+    (the rest of ``detect``), score each on ``test``: the paper's Tables 2 and 4.
+
+    Writes ``out`` (JSON): the budget, one row per configuration (the
+    :func:`damwatch.detect.evaluate.evaluation_doc` keys, parameters, training seconds)
+    and each row's difference in mAP50 from the first.
+    """
+    import time
+
+    import torch
+
+    from damwatch.detect.evaluate import evaluate_images, evaluation_doc
+    from damwatch.detect.predict import ModelPredictor
+    from damwatch.detect.weights import load_model
+    from tasks.detect import EVAL_CONF
+
+    p = params or Params()
+    cache = cache_root or out.parent / ".cache"
+    test_set = read_dataset(test)
+    rows = []
+    for variant, box_loss in configs:
+        training = p.detect.training() | {"variant": variant, "box_loss": box_loss}
+        t0 = time.perf_counter()
+        res = train_task(list(data), None, None, training, str(cache))
+        model = load_model(res["weights"])
+        ev = evaluate_images(
+            ModelPredictor(model, EVAL_CONF, p.detect.predict.iou_thres), test_set.items, imgsz=p.detect.imgsz
+        )
+        rows.append(
+            {
+                "variant": variant,
+                "box_loss": box_loss,
+                "parameters": sum(t.numel() for t in model.parameters()),
+                "seconds": round(time.perf_counter() - t0, 1),
+                "final_loss": res["history"][-1]["loss"],
+            }
+            | evaluation_doc(ev.result)
+        )
+    base = rows[0]["map50"] if rows else None
+    for r in rows:
+        r["map50_minus_first"] = r["map50"] - base if base is not None else None
+    doc = {
+        "training": p.detect.training(),
+        "train_images": len(read_dataset(data).items),
+        "test_images": len(test_set.items),
+        "test_boxes": int(sum(len(i.boxes) for i in test_set.items)),
+        "torch_threads": torch.get_num_threads(),
+        "rows": rows,
+    } | p.provenance()
+    write_json_atomic(doc, out)
+    return doc

@@ -1,9 +1,10 @@
 """`dvc repro` runs the pipeline, skips what is unchanged and re-runs what a param touches;
 the committed ``dvc.lock`` is what it writes (a stale lock fails CI: run ``dvc repro`` and
-commit the lock)."""
+commit the lock), and the shipped detector is what the lock says."""
 
 from __future__ import annotations
 
+import json
 import os
 import shutil
 import subprocess
@@ -15,45 +16,135 @@ import yaml
 
 REPO = Path(__file__).resolve().parents[1]
 pytestmark = pytest.mark.flow
+DETECTOR_STAGES = ("detector_data", "kfold", "train", "evaluate")
+CODE = ("damwatch", "tasks", "flows")  # the stages' code dependencies
 
 
 def _run(cmd: list[str], cwd: Path, env: dict[str, str]) -> str:
-    r = subprocess.run(cmd, cwd=cwd, env=env, capture_output=True, text=True, timeout=300, check=False)
+    r = subprocess.run(cmd, cwd=cwd, env=env, capture_output=True, text=True, timeout=600, check=False)
     assert r.returncode == 0, r.stdout + r.stderr
     return r.stdout + r.stderr
 
 
-def test_dvc_repro(tmp_path: Path) -> None:
+def _env() -> dict[str, str]:
+    from prefect.settings import PREFECT_API_URL
+
     bin_dir = Path(sys.executable).parent
-    env = {
+    return {
         **os.environ,
         "PATH": f"{bin_dir}{os.pathsep}{os.environ.get('PATH', '')}",
         "DVC_NO_ANALYTICS": "1",
+        "PREFECT_API_URL": str(PREFECT_API_URL.value()),  # the session's server: no start per stage
         "GIT_AUTHOR_NAME": "t",
         "GIT_AUTHOR_EMAIL": "t@t",
         "GIT_COMMITTER_NAME": "t",
         "GIT_COMMITTER_EMAIL": "t@t",
     }
-    for f in ("dvc.yaml", "params.yaml"):
-        shutil.copy(REPO / f, tmp_path / f)
-    _run(["git", "init", "-q"], tmp_path, env)
-    _run([str(bin_dir / "dvc"), "init", "-q"], tmp_path, env)
 
-    first = _run([str(bin_dir / "dvc"), "repro"], tmp_path, env)
+
+def _copy(dst: Path, *names: str) -> None:
+    for name in names:
+        src = REPO / name
+        if src.is_dir():
+            shutil.copytree(src, dst / name, ignore=shutil.ignore_patterns("__pycache__", "*.pyc", ".cache"))
+        else:
+            (dst / name).parent.mkdir(parents=True, exist_ok=True)
+            shutil.copy(src, dst / name)
+
+
+def _tiny_detector(params: Path) -> None:
+    """The detector stages at a budget of seconds (what they compute is tested elsewhere)."""
+    doc = yaml.safe_load(params.read_text())
+    d = doc["detect"]
+    d.update(imgsz=64, epochs=1, batch=4, variant="yolov8")
+    d["data"].update(images=8, test_images=3)
+    d["kfold"].update(k=2)
+    params.write_text(yaml.safe_dump(doc, sort_keys=False))
+
+
+@pytest.mark.usefixtures("prefect_server")
+def test_dvc_repro(tmp_path: Path) -> None:
+    env, dvc = _env(), str(Path(sys.executable).parent / "dvc")
+    _copy(tmp_path, "dvc.yaml", "params.yaml", ".dvcignore", *CODE)
+    _run(["git", "init", "-q"], tmp_path, env)
+    _run([dvc, "init", "-q"], tmp_path, env)
+
+    # the repository's params: the stages that do not train are what the committed lock says
+    first = _run([dvc, "repro", "transform"], tmp_path, env)
     assert "Running stage 'synth'" in first and "Running stage 'transform'" in first
     assert (tmp_path / "data" / "interim" / "transform.json").is_file()
     assert list((tmp_path / "data" / "tables" / "transform_residuals").rglob("*.parquet"))
-    # the repository's lock is current: the same params, commands and output hashes
     lock = yaml.safe_load((tmp_path / "dvc.lock").read_text())
     committed = yaml.safe_load((REPO / "dvc.lock").read_text())
-    for stage, entry in lock["stages"].items():
-        assert entry == committed["stages"].get(stage), f"dvc.lock is stale at stage {stage!r}: run dvc repro"
-    assert set(committed["stages"]) == set(lock["stages"])
+    for stage in ("synth", "transform"):
+        assert lock["stages"][stage] == committed["stages"].get(stage), (
+            f"dvc.lock is stale at {stage!r}: run dvc repro"
+        )
+    assert set(committed["stages"]) == {"synth", "transform", *DETECTOR_STAGES}
 
-    again = _run([str(bin_dir / "dvc"), "repro"], tmp_path, env)
+    # the detector's stages at a budget of seconds: they all run, the others do not
+    _tiny_detector(tmp_path / "params.yaml")
+    trained = _run([dvc, "repro"], tmp_path, env)
+    for stage in DETECTOR_STAGES:
+        assert f"Running stage '{stage}'" in trained, stage
+    assert "Running stage 'synth'" not in trained and "Running stage 'transform'" not in trained
+    models = tmp_path / "data" / "models"
+    for name in (
+        "detector.safetensors",
+        "detector.json",
+        "metrics.csv",
+        "evaluation.json",
+        "kfold/kfold.json",
+    ):
+        assert (models / name).is_file(), name
+    cv = json.loads((models / "kfold" / "kfold.json").read_text())
+    assert cv["k"] == 2 and len(cv["folds"]) == 2 and cv["summary"]["map50"]["n"] == 2
+    assert json.loads((models / "detector.json").read_text())["kfold"]["k"] == 2
+    metrics = _run([dvc, "metrics", "show", "--json"], tmp_path, env)
+    assert "map50" in metrics and "evaluation.json" in metrics
+
+    again = _run([dvc, "repro"], tmp_path, env)
     assert "Running stage" not in again
 
     params = tmp_path / "params.yaml"
     params.write_text(params.read_text().replace("height_order: 2", "height_order: 1"))
-    changed = _run([str(bin_dir / "dvc"), "repro"], tmp_path, env)
+    changed = _run([dvc, "repro"], tmp_path, env)
     assert "Running stage 'transform'" in changed and "Running stage 'synth'" not in changed
+    assert "Running stage 'train'" not in changed
+    params.write_text(params.read_text().replace("conf_thres: 0.25", "conf_thres: 0.3"))
+    assert "Running stage" not in _run([dvc, "repro"], tmp_path, env)  # inference knobs retrain nothing
+
+
+def test_the_shipped_detector_is_what_the_lock_says(tmp_path: Path) -> None:
+    """`dvc status` of the detector stages in a copy of the repository: their code,
+    params, data and the model in git are those the committed lock was made with."""
+    env, dvc = _env(), str(Path(sys.executable).parent / "dvc")
+    _copy(tmp_path, "dvc.yaml", "dvc.lock", "params.yaml", ".dvcignore", ".dvc/config", *CODE)
+    _copy(tmp_path, "data/detector", "data/models")
+    _run(["git", "init", "-q"], tmp_path, env)
+    status = json.loads(_run([dvc, "status", "--json", *DETECTOR_STAGES], tmp_path, env).strip() or "{}")
+    assert status == {}, f"the detector stages are not up to date (run dvc repro, commit): {status}"
+    side = json.loads((REPO / "data" / "models" / "detector.json").read_text())
+    assert side["variant"] and (REPO / "data" / "models" / "detector.safetensors").stat().st_size < 15e6
+
+
+def test_the_training_params_are_those_dvc_watches() -> None:
+    """The train and kfold stages list exactly the values that decide the weights."""
+    from damwatch.params import DetectParams
+
+    spec = yaml.safe_load((REPO / "dvc.yaml").read_text())["stages"]
+    want = {f"detect.{n}" for n in DetectParams.TRAINING_FIELDS}
+    for stage in ("kfold", "train"):
+        listed = set()
+        for entry in spec[stage]["params"]:
+            listed |= set(entry["params.yaml"]) if isinstance(entry, dict) else {entry}
+        assert listed - {"detect.kfold"} == want, stage
+
+
+def test_the_detector_stages_watch_the_same_code() -> None:
+    """kfold, train and evaluate depend on one list of the detector's modules (written out
+    in each: DVC takes no list inside a list), and every module there exists."""
+    spec = yaml.safe_load((REPO / "dvc.yaml").read_text())["stages"]
+    code = [{d for d in spec[s]["deps"] if d.startswith("damwatch/")} for s in ("kfold", "train", "evaluate")]
+    assert code[0] == code[1] == code[2] and len(code[0]) > 10
+    assert all((REPO / d).exists() for d in code[0])

@@ -17,6 +17,7 @@ from damwatch import store
 from damwatch.damconfig import load_dam_config
 from damwatch.dataset import DamData, InspectionOutputs
 from damwatch.errors import ConfigError
+from damwatch.params import Params
 from damwatch.query import named_query
 
 pytestmark = [pytest.mark.flow, pytest.mark.usefixtures("prefect_server")]
@@ -50,7 +51,7 @@ def test_every_stage_runs_and_the_tables_hold_the_flight(tiny_twin: Path, inspec
     assert {n: s["status"] for n, s in stages.items()} == {
         "sfm": "done",
         "localise": "done",
-        "detect": "given",  # the twin's labels: the trained detector is not in the inspection yet
+        "detect": "done",  # the shipped detector, sliced
         "thermal": "done",
         "compare": "done",
         "trend": "done",
@@ -62,6 +63,15 @@ def test_every_stage_runs_and_the_tables_hold_the_flight(tiny_twin: Path, inspec
     assert json.loads(run.summary.read_text()) == summary
     assert dam.current_transform.read_bytes() == run.sfm.transform.read_bytes()
     assert stages["localise"]["targets"] > 0 and stages["sfm"]["registered"] >= 0.9 * stages["sfm"]["images"]
+    # the detector searched every image; what it found is in the table and what localise placed
+    from damwatch.detect.weights import model_hash, resolve_weights
+
+    assert stages["detect"]["images"] == stages["sfm"]["images"]
+    assert stages["detect"]["model"] == model_hash(resolve_weights(Params().detect.predict.weights))
+    found = store.read(dam.tables, "detections", dam=dam.dam)
+    assert len(found) == stages["detect"]["detections"] and set(found["epoch"]) <= {EPOCH}
+    located = json.loads(run.localise.summary.read_text())
+    assert Path(located["labels"]).parent.name.startswith("detect-")  # the detect task's label files
     assert stages["thermal"]["anomalies"] >= 1
     # the registered cloud sits on the scan, and no worse than the GNSS-only one
     assert abs(stages["compare"]["after_median_m"]) < 0.05

@@ -65,7 +65,15 @@ def test_fence_on_two_flights_of_the_twin(twin: Path, tmp_path: Path) -> None:
     tables = tmp_path / "tables"
     truth_t = twin / "truth" / "transform.json"
     runs = [
-        localise_flow(twin / "epochs" / e, twin / "dam.yaml", truth_t, tmp_path / e, Params(), tables=tables)
+        localise_flow(
+            twin / "epochs" / e,
+            twin / "dam.yaml",
+            truth_t,
+            tmp_path / e,
+            Params(),
+            tables=tables,
+            labels=EpochData(twin / "epochs" / e).labels,  # the true boxes: this tests placing people
+        )
         for e in EPOCHS
     ]
     assert all(r["by_method"]["footpoint"] > 20 and r["by_method"]["laser"] >= 1 for r in runs)
@@ -107,8 +115,9 @@ def test_fence_on_two_flights_of_the_twin(twin: Path, tmp_path: Path) -> None:
     doc = json.loads((tmp_path / EPOCHS[1] / "alerts.geojson").read_text())
     assert doc["crs_note"] == "local dam frame, metres" and len(doc["features"]) == runs[1]["fence"]["alerts"]
     again = localise_flow(
-        twin / "epochs" / EPOCHS[0], twin / "dam.yaml", truth_t, tmp_path / "again", Params(), tables=tables
-    )
+        twin / "epochs" / EPOCHS[0], twin / "dam.yaml", truth_t, tmp_path / "again", Params(), tables=tables,
+        labels=EpochData(twin / "epochs" / EPOCHS[0]).labels,
+    )  # fmt: skip
     assert again["cached"] is True and again["targets"] == runs[0]["targets"]
     assert pd.read_csv(tmp_path / "again" / "targets.csv").equals(
         pd.read_csv(tmp_path / EPOCHS[0] / "targets.csv")

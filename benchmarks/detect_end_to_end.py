@@ -1,0 +1,253 @@
+"""Benchmark: people found by the detector on a twin flight, located and fenced — next to
+the same flight with the twin's true boxes.
+
+Usage::
+
+    python benchmarks/detect_end_to_end.py --work /tmp/e2e --out benchmarks/results/detect_end_to_end.json \
+        [--profile small] [--seed 11] [--weights data/models/detector.safetensors]
+
+A twin flight (``--profile``, a seed no test uses) is written once; its people and
+distractors (posts, bushes, boulders) are known. The localise flow runs twice on it with
+the twin's true transform (so that only finding people differs): once with the detector
+(``detect.predict``: sliced, the shipped model unless ``--weights``), once with the true
+boxes (``EPOCH/labels``). Scored:
+
+* detection: recall of the true boxes (IoU ≥ 0.5, and the looser "the detection's centre
+  lies in the box, 2 px margin") by size band (``sqrt(w·h)`` < 16, 16–32, ≥ 32 px),
+  precision at the operating threshold;
+* the fence: of the people whose true place is in an alarm zone and who are in at least
+  one image, the share alerted (an ``inside``/``alarm`` alert on a target that is them),
+  and the alerts on targets that are nobody — split into those within 2 m of a true
+  distractor (caused by it) and the rest.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+from _common import machine, write_result
+
+from damwatch.damconfig import load_dam_config
+from damwatch.dataset import DamData, LocaliseOutputs
+from damwatch.detect.weights import model_hash, read_sidecar, resolve_weights
+from damwatch.fence.zones import Fence
+from damwatch.params import load_params
+from damwatch.synth.twin import label_owners, write_twin
+from flows.prefect_server import configure_prefect, prefect_server
+
+os.environ.setdefault("PREFECT_HOME", tempfile.mkdtemp(prefix="damwatch-prefect-"))
+configure_prefect()
+
+BANDS = {"tiny": (0.0, 16.0), "small": (16.0, 32.0), "large": (32.0, np.inf)}
+
+
+def _iou(a: np.ndarray, b: np.ndarray) -> float:
+    w = max(0.0, min(a[2], b[2]) - max(a[0], b[0]))
+    h = max(0.0, min(a[3], b[3]) - max(a[1], b[1]))
+    inter = w * h
+    union = (a[2] - a[0]) * (a[3] - a[1]) + (b[2] - b[0]) * (b[3] - b[1]) - inter
+    return inter / union if union > 0 else 0.0
+
+
+def _read_labels(folder: Path, image: str, width: int, height: int) -> list[tuple[np.ndarray, int]]:
+    """``(xyxy px, line number from 1)`` of an image's YOLO lines."""
+    path = folder / f"{Path(image).stem}.txt"
+    out = []
+    if path.is_file():
+        for k, line in enumerate(path.read_text().splitlines(), start=1):
+            _, cx, cy, w, h = (float(v) for v in line.split()[:5])
+            out.append(
+                (
+                    np.array(
+                        [
+                            (cx - w / 2) * width,
+                            (cy - h / 2) * height,
+                            (cx + w / 2) * width,
+                            (cy + h / 2) * height,
+                        ]
+                    ),
+                    k,
+                )
+            )
+    return out
+
+
+def match_detections(
+    labels: Path, truth_boxes: pd.DataFrame, sizes: dict[str, tuple[int, int]]
+) -> tuple[dict[str, str], pd.DataFrame]:
+    """Detection target id → true person id (IoU ≥ 0.5, best first, one each), and per
+    true box whether it was found (``iou``: IoU ≥ 0.5; ``centre``: a detection's centre in it)."""
+    owner: dict[str, str] = {}
+    rows = []
+    for image, boxes in truth_boxes.groupby("image"):
+        width, height = sizes[str(image)]
+        dets = _read_labels(labels, str(image), width, height)
+        taken: set[int] = set()
+        for r in boxes.itertuples():
+            gt = np.array([r.x_min, r.y_min, r.x_max + 1, r.y_max + 1], float)
+            best, best_k = 0.5, None
+            for box, k in dets:
+                if k not in taken and (v := _iou(box, gt)) >= best:
+                    best, best_k = v, k
+            if best_k is not None:
+                taken.add(best_k)
+                owner[f"{image}#{best_k}"] = str(r.id)
+            centre = any(
+                gt[0] - 2 <= (b[0] + b[2]) / 2 <= gt[2] + 2 and gt[1] - 2 <= (b[1] + b[3]) / 2 <= gt[3] + 2
+                for b, _ in dets
+            )
+            size = float(np.sqrt((gt[2] - gt[0]) * (gt[3] - gt[1])))
+            rows.append(
+                {"image": image, "id": r.id, "size_px": size, "iou": best_k is not None, "centre": centre}
+            )
+    return owner, pd.DataFrame(rows)
+
+
+def fence_scores(
+    out: LocaliseOutputs, owner: dict[str, str], people: pd.DataFrame, distractors: pd.DataFrame, fence: Fence
+) -> dict[str, Any]:
+    """The share of people in alarm zones alerted, and the alerts on nobody."""
+    targets = pd.read_csv(out.table("targets", ".csv"))
+    alerts = pd.read_csv(out.table("alerts", ".csv"))
+    seen = {owner[t] for t in targets["target_id"] if t in owner}
+    rule = dict(zip(people["id"], fence.locate(people[["X", "Y", "Z"]].to_numpy()).rule, strict=True))
+    in_alarm = {p for p in seen if rule.get(p) == "alarm"}
+    every_in_alarm = {p for p, r in rule.items() if r == "alarm"}
+    inside = alerts[(alerts["status"] == "inside") & (alerts["rule"] == "alarm")]
+    alerted = {owner[t] for t in inside["target_id"] if t in owner}
+    on_nobody = alerts[alerts["kind"].eq("person") & ~alerts["target_id"].isin(owner)]
+    dpos = distractors[["X", "Y"]].to_numpy()
+    near = (
+        np.hypot(
+            on_nobody["X"].to_numpy()[:, None] - dpos[None, :, 0],
+            on_nobody["Y"].to_numpy()[:, None] - dpos[None, :, 1],
+        ).min(axis=1)
+        < 2.0
+        if len(on_nobody) and len(dpos)
+        else np.zeros(len(on_nobody), bool)
+    )
+    return {
+        "people_in_alarm_zones": len(every_in_alarm),
+        "seen_in_alarm_zones": len(in_alarm),
+        "alerted_in_alarm_zones": len(in_alarm & alerted),
+        "share_alerted": len(in_alarm & alerted) / len(every_in_alarm) if every_in_alarm else None,
+        "alerts": len(alerts),
+        "false_alerts": len(on_nobody),
+        "false_alerts_near_distractors": int(near.sum()),
+        "false_alerts_elsewhere": int((~near).sum()),
+    }
+
+
+def recall_by_band(found: pd.DataFrame) -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for name, (lo, hi) in BANDS.items():
+        band = found[(found["size_px"] >= lo) & (found["size_px"] < hi)]
+        out[name] = {
+            "boxes": len(band),
+            "recall_iou50": float(band["iou"].mean()) if len(band) else None,
+            "recall_centre": float(band["centre"].mean()) if len(band) else None,
+        }
+    return out
+
+
+def main() -> None:
+    from damwatch.ingest.cameras import read_cameras
+    from flows.localise import localise_flow
+
+    ap = argparse.ArgumentParser(description=(__doc__ or "").splitlines()[0])
+    ap.add_argument("--work", type=Path, required=True)
+    ap.add_argument("--out", type=Path, default=Path("benchmarks/results/detect_end_to_end.json"))
+    ap.add_argument("--params", type=Path, default=Path("params.yaml"))
+    ap.add_argument("--profile", default="small")
+    ap.add_argument("--seed", type=int, default=11)
+    ap.add_argument("--weights", type=Path, default=None)
+    args = ap.parse_args()
+    params = load_params(args.params)
+    twin = DamData(args.work / f"twin-{args.profile}-{args.seed}")
+    t0 = time.perf_counter()
+    if not twin.truth.synth.is_file():
+        write_twin(
+            twin.path,
+            params.synth.model_copy(update={"profile": args.profile, "seed": args.seed, "epochs": 1}),
+        )
+    render_s = time.perf_counter() - t0
+    epoch = twin.epoch(twin.epoch_ids()[0])
+    weights = resolve_weights(args.weights or params.detect.predict.weights)
+    truth_t = twin.truth.transform
+    cfg = load_dam_config(twin.dam_config)
+    truth = pd.read_csv(twin.truth.targets)
+    people, distractors = truth[truth["kind"] == "person"], truth[truth["kind"] == "distractor"]
+    boxes = pd.read_csv(twin.truth.boxes)
+    sizes = {
+        r.path.name: (r.meta.width or 0, r.meta.height or 0) for r in read_cameras(epoch.images()).records
+    }
+    fence = Fence.from_zones(cfg.fence_zones)
+    runs: dict[str, Any] = {}
+    with prefect_server():
+        for source in ("detector", "true_labels"):
+            out = LocaliseOutputs(args.work / f"localise-{source}")
+            t0 = time.perf_counter()
+            summary = localise_flow(
+                epoch.path, twin.dam_config, truth_t, out.path, params, tables=out.tables,
+                labels=epoch.labels if source == "true_labels" else None, weights=weights,
+            )  # fmt: skip
+            seconds = time.perf_counter() - t0
+            labels = Path(summary["labels"])
+            if source == "true_labels":
+                owner = {k[1]: v for k, v in label_owners(twin.path).items()}
+                found = None
+            else:
+                owner, found = match_detections(labels, boxes, sizes)
+            row: dict[str, Any] = {"seconds": round(seconds, 1), "targets": summary["targets"]}
+            if found is not None:
+                n_det = sum(len(_read_labels(labels, i, *sizes[i])) for i in sizes)
+                row |= {
+                    "detections": n_det,
+                    "true_boxes": len(found),
+                    "precision_iou50": len(owner) / n_det if n_det else None,
+                    "recall_iou50": float(found["iou"].mean()) if len(found) else None,
+                    "recall_centre": float(found["centre"].mean()) if len(found) else None,
+                    "recall_by_size": recall_by_band(found),
+                    "seconds_per_image": summary["detect"]["seconds_per_image"],
+                }
+            row["fence"] = fence_scores(out, owner, people, distractors, fence)
+            runs[source] = row
+            print(source, row, flush=True)
+    side = read_sidecar(weights)
+    doc = {
+        "benchmark": "detect_end_to_end",
+        "machine": machine(),
+        "load_average_end": os.getloadavg(),
+        "twin": {
+            "profile": args.profile,
+            "seed": args.seed,
+            "dam": params.synth.dam,
+            "render_s": round(render_s, 1),
+        },
+        "images": len(sizes),
+        "true_people_boxes": len(boxes),
+        "people": len(people),
+        "distractors": len(distractors),
+        "model": {
+            "weights": str(args.weights or params.detect.predict.weights),
+            "hash": model_hash(weights),
+            "variant": side.get("variant"),
+            "scale": side.get("scale"),
+            "imgsz": side.get("imgsz"),
+        },
+        "predict": params.detect.predict.model_dump(mode="json"),
+        "transform": "the twin's true transform (finding people is what differs)",
+        "runs": runs,
+    }
+    write_result(doc, args.out, default=str)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,91 @@
+"""The detector's flows on a tiny twin dataset: K-fold (folds grouped, per-fold scores,
+mean ± std), the model to use (its sidecar says what it saw), the ablation, and the
+cached train task (a second run trains nothing)."""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+import torch
+
+from damwatch.dataset import DetectorModels
+from damwatch.detect.data import read_folds
+from damwatch.detect.weights import load_model, read_sidecar
+from damwatch.params import DetectParams, Params
+
+pytestmark = [pytest.mark.flow, pytest.mark.usefixtures("prefect_server")]
+
+
+@pytest.fixture(autouse=True)
+def _one_thread() -> Iterator[None]:
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(before)
+
+
+@pytest.fixture(scope="module")
+def data(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    from damwatch.synth.detector import write_detector_dataset
+
+    out = tmp_path_factory.mktemp("detector")
+    write_detector_dataset(out / "train", n_images=8, imgsz=64, seed=5)
+    write_detector_dataset(out / "test", n_images=3, imgsz=64, seed=6, val_fraction=0.0)
+    return out
+
+
+def _params(tmp: Path) -> Params:
+    detect = DetectParams(variant="yolov8", imgsz=64, epochs=1, batch=4, kfold={"k": 2})  # type: ignore[arg-type]
+    return Params(detect=detect)
+
+
+def test_kfold_then_train(data: Path, tmp_path: Path) -> None:
+    from flows.detect import kfold_flow, train_flow
+
+    params, models = _params(tmp_path), DetectorModels(tmp_path / "models")
+    cv = kfold_flow([data / "train"], models.path, params)
+    assert cv["k"] == 2 and cv["images"] == 8 and [r["fold"] for r in cv["folds"]] == [0, 1]
+    assert all(r["n_train"] + r["n_validate"] == 8 for r in cv["folds"])
+    folds = read_folds(models.folds)
+    assert sorted(set(folds.values())) == [0, 1] and all(k.startswith("train/images/") for k in folds)
+    for key in ("map50", "f1"):
+        s = cv["summary"][key]
+        vals = [r[key] for r in cv["folds"]]
+        assert s["mean"] == pytest.approx(sum(vals) / 2) and s["n"] == 2
+    assert json.loads(models.kfold.read_text())["summary"] == cv["summary"]
+
+    done = train_flow([data / "train"], models.path, params)
+    side = read_sidecar(models.weights)
+    assert done["n_images"] == 8 and side["n_images"] == 8 and side["variant"] == "yolov8"
+    assert side["kfold"]["summary"] == cv["summary"] and side["names"] == {"0": "person"}
+    assert side["training_sha256"] and side["data_sha256"]
+    assert models.metrics_csv.read_text().startswith("epoch,box,cls,dfl,loss,lr")
+    assert load_model(models.weights, variant="yolov8", imgsz=64).nc == 1
+
+    # the same data and values: the train task is a cache hit (the same weights, no training)
+    from tasks.detect import train_task
+
+    state = train_task(
+        [data / "train"], None, None, params.detect.training(), str(models.path / ".cache"), return_state=True
+    )
+    assert state.name == "Cached"
+    from damwatch.detect.weights import read_tensors
+
+    cached, shipped = read_tensors(state.result()["weights"]), read_tensors(models.weights)
+    assert cached.keys() == shipped.keys() and all(torch.equal(cached[k], shipped[k]) for k in cached)
+
+
+def test_ablation_compares_configurations_on_one_test_set(data: Path, tmp_path: Path) -> None:
+    from flows.detect import ablation_flow
+
+    out = tmp_path / "ablation.json"
+    doc = ablation_flow(
+        [data / "train"], [data / "test"], [("yolov8", "ciou"), ("yolov8", "wiou3")], out, _params(tmp_path)
+    )
+    assert [(r["variant"], r["box_loss"]) for r in doc["rows"]] == [("yolov8", "ciou"), ("yolov8", "wiou3")]
+    assert doc["rows"][0]["map50_minus_first"] == 0.0 and doc["test_images"] == 3
+    assert doc["rows"][0]["parameters"] == doc["rows"][1]["parameters"]  # the loss changes no weights' shape
+    assert json.loads(out.read_text())["rows"] == doc["rows"]
