@@ -11,14 +11,15 @@ outputs.
 
 **Supersampling where the people are.** A person a few pixels tall aliases badly with
 one ray per pixel. :func:`supersample_map` marks the pixels whose footprint may touch a
-small object — the bounding box of its projected vertices plus a margin, and the convex
-hull of it and its shadow on the ground, plus the margin — with a number of rays per
-axis (3 for objects under 32 px tall, 2 for larger ones); :func:`render_rgb` casts
-``n × n`` jittered-stratified sub-pixel rays (:func:`subpixel_offsets`) in those pixels,
-each with its own texture look-up and shadow ray, and averages them **in linear light**:
-the shaded values are display-coded like the albedos, so each is decoded with the sRGB
-curve (:func:`decode_srgb`), the mean taken and coded back (:func:`encode_srgb`) — what a
-sensor integrating radiance over the pixel would record. Every other pixel keeps its one
+small object — the bounding box of its projected vertices plus a margin, and its shadow
+on the ground plus the margin (only the shadow's outline for a large object) — with a
+number of rays per axis (3 for objects under 32 px tall, 2 for larger ones);
+:func:`render_rgb` casts ``n × n`` jittered-stratified sub-pixel rays
+(:func:`subpixel_offsets`) in those pixels, each with its own texture look-up and shadow
+ray, and averages them **in linear light**: the shaded values are display-coded like the
+albedos, so each is decoded with the sRGB curve (:func:`decode_srgb`), the mean taken
+and coded back (:func:`encode_srgb`) — what a sensor integrating radiance over the pixel
+would record. Every other pixel keeps its one
 centre ray and is bit-identical to a render without the map; the geometry outputs
 (depth, material, triangle) always come from the centre rays, so boxes taken from them
 are those of the person's visible pixels and never include the shadow.
