@@ -47,6 +47,14 @@ WeightsOpt = Annotated[
     Path | None,
     typer.Option("--weights", help="Weights (.safetensors + .json sidecar; default detect.predict.weights)."),
 ]
+DaskOpt = Annotated[
+    str | None,
+    typer.Option(
+        "--dask",
+        help="Run the per-image detection tasks on Dask: a scheduler address (tcp://host:8786) "
+        "or 'local' (a two-worker cluster here).",
+    ),
+]
 VerboseOpt = Annotated[
     bool,
     typer.Option(
@@ -274,6 +282,7 @@ def localise(
         bool, typer.Option("--true-labels", help="Locate EPOCH/labels (the twin's truth, for scoring).")
     ] = False,
     weights: WeightsOpt = None,
+    dask: DaskOpt = None,
     surface: SurfaceOpt = None,
     tables: TablesOpt = None,
     params_file: ParamsOpt = None,
@@ -305,8 +314,9 @@ def localise(
     log = LocaliseOutputs(out).log
     with _long_run(log, verbose):
         res = localise_flow(
-            epoch, dam, transform, out, params, labels=labels, surface=surface, tables=tables, weights=model
-        )
+            epoch, dam, transform, out, params, labels=labels, surface=surface, tables=tables, weights=model,
+            dask=dask,
+        )  # fmt: skip
     if "detect" in res:
         d = res["detect"]
         typer.echo(
@@ -1034,6 +1044,7 @@ def run_inspection(
     no_gcps: Annotated[
         bool, typer.Option("--no-gcps", help="Leave the GCPs out: place with the dam's current transform.")
     ] = False,
+    dask: DaskOpt = None,
     params_file: ParamsOpt = None,
     verbose: VerboseOpt = False,
 ) -> None:
@@ -1052,7 +1063,9 @@ def run_inspection(
     outputs = InspectionOutputs(results, cfg.name)
     partial = []
     with _long_run(outputs.log, verbose):
-        summaries = [inspect_flow(dam_file, e, results, params, use_gcps=not no_gcps) for e in epochs]
+        summaries = [
+            inspect_flow(dam_file, e, results, params, use_gcps=not no_gcps, dask=dask) for e in epochs
+        ]
     for s in summaries:
         took = f"{s['status']} in {s['seconds']:.0f} s"
         typer.echo(f"{cfg.name} {s['epoch']}: {took}; transform: {s['transform_source']}")

@@ -1,10 +1,11 @@
 """Flows ``detect`` (people in a flight's images), ``detector-kfold`` (cross-validation),
 ``detector-train`` (the model to use) and ``detector-ablation`` (variants compared).
 
-detect: a flight's images → ``detect`` task (cached by content: the images, the weights,
-the settings) → :class:`damwatch.dataset.DetectOutputs` (``detect.json``,
-``detections.parquet``) and the ``detections`` table; the YOLO label files it returns are
-what ``localise`` locates.
+detect: a flight's images → one ``detect`` task per image (cached by content: the image,
+the weights, the settings), run in threads or on Dask workers →
+:class:`damwatch.dataset.DetectOutputs` (``labels/``, ``detect.json``,
+``detections.parquet``) and the ``detections`` table; the YOLO label files are what
+``localise`` locates.
 
 detector-kfold: datasets → folds assigned once, grouped by scene, saved → one ``train``
 task per fold (cached by content; resumed after a kill) → per-fold scores and their mean
@@ -19,23 +20,41 @@ from __future__ import annotations
 
 import json
 import shutil
+import time
 from pathlib import Path
 from typing import Any
 
-import pandas as pd
-from prefect import flow
+import torch
+from prefect import flow, unmapped
 
 from damwatch import store
-from damwatch.atomic import write_json_atomic
+from damwatch.atomic import atomic_file, write_json_atomic
 from damwatch.dataset import DetectorModels, DetectOutputs
-from damwatch.detect.data import assign_folds, write_folds
+from damwatch.detect.data import IMAGE_SUFFIXES, assign_folds, write_folds
 from damwatch.detect.kfold import fold_indices, image_keys, summarise_folds
+from damwatch.detect.output import detections_frame, write_yolo_predictions
 from damwatch.detect.sources import read_dataset
-from damwatch.detect.weights import read_sidecar, read_tensors, resolve_weights, sidecar_path, write_tensors
-from damwatch.params import Params
+from damwatch.detect.weights import (
+    model_hash,
+    read_sidecar,
+    read_tensors,
+    resolve_weights,
+    sidecar_path,
+    write_tensors,
+)
+from damwatch.errors import InputFileError
+from damwatch.params import Params, PredictParams
+from flows.runners import task_runner
 from tasks.detect import detect_task, train_task
 
 __all__ = ["ablation_flow", "detect_flow", "kfold_flow", "train_flow"]
+
+
+@flow(name="detect-images", persist_result=False)
+def _detect_images(images: list[Path], weights: Path, params: PredictParams) -> list[dict[str, Any]]:
+    """One ``detect`` task per image, run by the flow's task runner (threads, or Dask)."""
+    futures = detect_task.map(images, unmapped(weights), unmapped(params))
+    return [f.result() for f in futures]
 
 
 @flow(name="detect", persist_result=False)
@@ -47,8 +66,8 @@ def detect_flow(
     dam: str,
     epoch: str,
     tables: Path | None = None,
-    cache_root: Path | None = None,
     weights: Path | None = None,
+    dask: str | None = None,
 ) -> dict[str, Any]:
     """Detect people in every image of ``images``; record them in ``out`` and the tables.
 
@@ -59,6 +78,10 @@ def detect_flow(
     tables
         Parquet tables root (``out/tables`` by default); the rows go to ``detections``
         under ``dam`` and ``epoch``, producer the model's hash.
+    dask
+        Run the per-image tasks on Dask workers: a scheduler's address, or ``local`` for
+        a two-worker cluster on this machine (:func:`flows.runners.task_runner`);
+        ``None``: threads here.
 
     Returns
     -------
@@ -69,26 +92,52 @@ def detect_flow(
     p = params or Params()
     outputs = DetectOutputs(out)
     path = resolve_weights(weights if weights is not None else p.detect.predict.weights)
-    cache = cache_root or out / ".cache"
-    res = detect_task(images, path, p.detect.predict, str(cache))
-    rows = pd.read_parquet(res["detections"])
-    out.mkdir(parents=True, exist_ok=True)
-    shutil.copyfile(res["detections"], outputs.detections)
+    files = (
+        sorted(f for f in Path(images).iterdir() if f.suffix.lower() in IMAGE_SUFFIXES)
+        if Path(images).is_dir()
+        else []
+    )
+    if not files:
+        raise InputFileError(Path(images), "no images to search (JPEG, PNG, TIFF or BMP files)")
+    names = {int(k): str(v) for k, v in (read_sidecar(path).get("names") or {"0": "person"}).items()}
+    t0 = time.perf_counter()
+    threads = torch.get_num_threads()
+    try:
+        found = _detect_images.with_options(task_runner=task_runner(dask))(files, path, p.detect.predict)
+    finally:
+        torch.set_num_threads(threads)
+    seconds = time.perf_counter() - t0
+    done = {r["image"]: r for r in found if "error" not in r}
+    skipped = {r["image"]: r["error"] for r in found if "error" in r}
+    dets = {n: torch.tensor(r["detections"], dtype=torch.float64).reshape(-1, 6) for n, r in done.items()}
+    sizes = {n: (int(r["width"]), int(r["height"])) for n, r in done.items()}
+    for name, d in dets.items():
+        write_yolo_predictions(outputs.labels / f"{Path(name).stem}.txt", d, *sizes[name])
+    mhash = model_hash(path)
+    rows = detections_frame(dets, sizes, names, mhash)
+    with atomic_file(outputs.detections) as fh:
+        rows.to_parquet(fh, index=False)
     store.append(
-        tables or out / "tables", "detections", rows, dam=dam, epoch=epoch, crs="", frame="image",
-        producer=res["model"],
-    )  # fmt: skip
-    details = json.loads(Path(res["details"]).read_text(encoding="utf-8"))
+        tables or out / "tables",
+        "detections",
+        rows,
+        dam=dam,
+        epoch=epoch,
+        crs="",
+        frame="image",
+        producer=mhash,
+    )
     summary = {
         "damwatch_detect": 1,
         "epoch": epoch,
         "weights": str(path),
-        "model": res["model"],
-        "images": res["images_done"],
-        "detections": res["n_detections"],
-        "skipped": res["skipped"],
-        "seconds_per_image": details["seconds_per_image"],
-        "labels": res["labels"],
+        "model": mhash,
+        "images": len(done),
+        "detections": len(rows),
+        "skipped": skipped,
+        "seconds_per_image": seconds / max(len(files), 1),
+        "task_runner": dask or "threads",
+        "labels": str(outputs.labels),
     } | p.provenance()
     write_json_atomic(summary, outputs.summary)
     return summary

@@ -95,6 +95,7 @@ def inspect_flow(
     results: Path,
     params: Params | None = None,
     use_gcps: bool = True,
+    dask: str | None = None,
 ) -> dict[str, Any]:
     """Inspect one flight of one dam: every stage, the tables, ``inspection.json``.
 
@@ -110,6 +111,9 @@ def inspect_flow(
         Every section (defaults when ``None``).
     use_gcps
         ``False``: leave the GCPs out (the flight is placed with the dam's current transform).
+    dask
+        Where the per-image detection tasks run: a Dask scheduler's address, ``local``
+        (a two-worker cluster here) or ``None`` (threads here).
 
     Returns
     -------
@@ -153,8 +157,7 @@ def inspect_flow(
         stages,
         "detect",
         lambda: detect_flow(
-            flight.images(), run.detect.path, p, dam=cfg.name, epoch=epoch, tables=dam.tables,
-            cache_root=run.cache,
+            flight.images(), run.detect.path, p, dam=cfg.name, epoch=epoch, tables=dam.tables, dask=dask
         ),
     )  # fmt: skip
     if detected is not None:

@@ -66,6 +66,7 @@ def localise_flow(
     cache_root: Path | None = None,
     detector: bool = True,
     weights: Path | None = None,
+    dask: str | None = None,
 ) -> dict[str, Any]:
     """Locate one flight's targets and run the fence over the dam's flights.
 
@@ -88,6 +89,8 @@ def localise_flow(
         Without ``labels``: run the detector (``weights``, default
         ``detect.predict.weights``) over the images and locate what it finds; with
         ``detector=False``, only the laser shots.
+    dask
+        Where the detector's per-image tasks run (:func:`flows.runners.task_runner`).
     surface
         Surface model (a laser scan, an SfM cloud or a mesh); ``EPOCH/scan/scan.ply``
         where it exists, else none (then only near-nadir laser shots' detections).
@@ -110,9 +113,8 @@ def localise_flow(
     detected = None
     if labels is None and detector:
         detected = detect_flow(
-            images, outputs.detect, p, dam=cfg.name, epoch=epoch_id, tables=tables, cache_root=cache_root,
-            weights=weights,
-        )  # fmt: skip
+            images, outputs.detect, p, dam=cfg.name, epoch=epoch_id, tables=tables, weights=weights, dask=dask
+        )
         labels = Path(detected["labels"])
 
     args = (

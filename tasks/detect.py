@@ -1,34 +1,33 @@
 """Stages ``detect`` and ``train`` as Prefect tasks, cached by content.
 
-``detect`` runs a trained model over a flight's images and writes, into a
-content-addressed folder under ``cache_root``, one YOLO label file per image (the score
-as a sixth column: what ``localise`` reads), ``detections.parquet`` (the ``detections``
-table's rows) and ``details.json``; ``train`` trains one model (one fold of a K-fold
-split, or all the images) into a content-addressed folder. Both return small JSON
-documents saying where.
+``detect`` runs a trained model over one image and returns its detections (a small JSON
+document; :func:`flows.detect.detect_flow` fans it out over a flight's images and writes
+the label files and the table). ``train`` trains one model (one fold of a K-fold split,
+or all the images) into a content-addressed folder under ``cache_root`` and returns where.
 """
 
 from __future__ import annotations
 
-import time
+from functools import lru_cache
 from pathlib import Path
 from typing import Any
 
+import torch
 from prefect import task
 
-from damwatch.atomic import atomic_file, write_json_atomic
-from damwatch.detect.data import read_folds
+from damwatch.atomic import write_json_atomic
+from damwatch.detect.data import load_image, read_folds
 from damwatch.detect.evaluate import evaluate_images, evaluation_doc
 from damwatch.detect.fit import fit_detector
-from damwatch.detect.infer import predict_folder
+from damwatch.detect.infer import predict_image
 from damwatch.detect.kfold import image_keys
-from damwatch.detect.output import detections_frame
+from damwatch.detect.model import DetectionModel
 from damwatch.detect.predict import ModelPredictor
 from damwatch.detect.sources import read_dataset
 from damwatch.detect.weights import load_model, model_hash, read_sidecar
-from damwatch.errors import ConfigError
+from damwatch.errors import ConfigError, InputFileError
 from damwatch.params import DetectParams, PredictParams
-from tasks.caching import RESULT_SERIALIZER, cache_key_ignoring, code_hash, task_cache_key
+from tasks.caching import RESULT_SERIALIZER, cache_key_ignoring, code_hash, content_cache_key, task_cache_key
 
 __all__ = ["detect_task", "detect_workdir", "train_task"]
 
@@ -42,69 +41,52 @@ def detect_workdir(cache_root: Path, stage: str, inputs: dict[str, Any]) -> Path
     return cache_root / f"{stage}-{key.rpartition('-')[2][:20]}"
 
 
+@lru_cache(maxsize=2)
+def _model(weights: str, digest: str) -> tuple[DetectionModel, dict[str, Any]]:
+    """A model loaded once per process (and per weights file's contents)."""
+    return load_model(weights), read_sidecar(weights)
+
+
 @task(
     name="detect",
-    cache_key_fn=cache_key_ignoring("cache_root"),
+    cache_key_fn=content_cache_key,
     persist_result=True,
     result_serializer=RESULT_SERIALIZER,
 )
-def detect_task(images: Path, weights: Path, params: PredictParams, cache_root: str) -> dict[str, Any]:
-    """Detect people in every image of ``images``; write labels and detections under ``cache_root``.
+def detect_task(image: Path, weights: Path, params: PredictParams) -> dict[str, Any]:
+    """Detect people in one image (the fan-out unit: one task per image, cached by the
+    image's and the weights' contents and the settings).
+
+    Runs torch on one thread, so that a task gives the same bits wherever it runs (here,
+    beside other tasks in threads, or on a Dask worker).
 
     Returns
     -------
     dict
-        ``labels`` (folder of YOLO files with scores), ``detections`` (parquet path),
-        ``details`` (JSON path: per-image counts, skipped images and why, seconds),
-        ``n_detections``, ``images_done``, ``skipped`` (image → reason), ``model`` (the
-        weights' hash), ``names``.
+        ``image`` (file name), ``width``, ``height``, ``detections`` (``[x0, y0, x1, y1,
+        score, class]`` rows, pixels) — or ``image`` and ``error`` (why it was not read).
     """
-    t0 = time.perf_counter()
-    side = read_sidecar(weights)
-    model = load_model(weights)
+    if torch.get_num_threads() != 1:
+        torch.set_num_threads(1)
+    model, side = _model(str(weights), model_hash(weights))
     imgsz = int(side["imgsz"])
-    names = {int(k): str(v) for k, v in (side.get("names") or {"0": "person"}).items()}
-    workdir = detect_workdir(
-        Path(cache_root), "detect", {"images": images, "weights": weights, "params": params}
-    )
+    try:
+        frame = load_image(image)
+    except InputFileError as exc:
+        return {"image": image.name, "error": str(exc)}
     predictor = ModelPredictor(model, params.conf_thres, params.iou_thres, params.max_det)
-    done = predict_folder(
-        images,
-        workdir / "labels",
-        predictor,
-        imgsz=imgsz,
-        sliced=params.sliced,
-        tile=params.tile or imgsz,
-        overlap_ratio=params.overlap,
-        full_frame=params.full_frame,
-    )
-    mhash = model_hash(weights)
-    frame = detections_frame(done.detections, done.sizes, names, mhash)
-    table = workdir / "detections.parquet"
-    with atomic_file(table) as fh:
-        frame.to_parquet(fh, index=False)
-    seconds = time.perf_counter() - t0
-    details = {
-        "per_image": {name: len(d) for name, d in sorted(done.detections.items())},
-        "skipped": done.skipped,
-        "seconds": seconds,
-        "seconds_per_image": seconds / max(len(done.detections), 1),
-        "weights": str(weights),
-        "model": mhash,
-        "imgsz": imgsz,
-        "params": params.model_dump(mode="json"),
-    }
-    write_json_atomic(details, workdir / "details.json")
-    return {
-        "labels": str(workdir / "labels"),
-        "detections": str(table),
-        "details": str(workdir / "details.json"),
-        "n_detections": len(frame),
-        "images_done": len(done.detections),
-        "skipped": done.skipped,
-        "model": mhash,
-        "names": {str(k): v for k, v in names.items()},
-    }
+    with torch.no_grad():
+        dets = predict_image(
+            frame,
+            predictor,
+            imgsz=imgsz,
+            sliced=params.sliced,
+            tile=params.tile or imgsz,
+            overlap_ratio=params.overlap,
+            full_frame=params.full_frame,
+        )
+    _, h, w = frame.shape
+    return {"image": image.name, "width": w, "height": h, "detections": dets.double().tolist()}
 
 
 @task(

@@ -89,3 +89,44 @@ def test_ablation_compares_configurations_on_one_test_set(data: Path, tmp_path: 
     assert doc["rows"][0]["map50_minus_first"] == 0.0 and doc["test_images"] == 3
     assert doc["rows"][0]["parameters"] == doc["rows"][1]["parameters"]  # the loss changes no weights' shape
     assert json.loads(out.read_text())["rows"] == doc["rows"]
+
+
+def test_the_same_tables_from_threads_and_from_a_two_worker_dask_cluster(
+    tiny_twin: Path, tmp_path: Path
+) -> None:
+    """The per-image detection tasks fan out; where they run changes no bit of the table."""
+    import cv2
+    import pandas as pd
+
+    from damwatch.dataset import DamData
+    from damwatch.detect.model import build_model
+    from damwatch.detect.weights import state_tensors, write_tensors
+    from flows.detect import detect_flow
+
+    images = tmp_path / "images"
+    images.mkdir()
+    flight = DamData(tiny_twin).epoch(DamData(tiny_twin).epoch_ids()[0])
+    for jpg in sorted(flight.images().glob("*.JPG"))[:4]:  # a corner of each: 12 tiles, not 192
+        cv2.imwrite(str(images / jpg.name), cv2.imread(str(jpg))[:128, :192])
+    (images / "broken.jpg").write_bytes(b"\xff\xd8 not a JPEG")
+    weights = tmp_path / "w.safetensors"
+    side = {
+        "variant": "yolov8",
+        "scale": "n",
+        "nc": 1,
+        "imgsz": 64,
+        "box_loss": "ciou",
+        "names": {"0": "person"},
+    }
+    write_tensors(weights, state_tensors(build_model("yolov8", "n", 1, seed=0), "model."), side)
+    params = Params(detect=DetectParams(predict={"conf_thres": 0.01, "weights": str(weights)}))  # type: ignore[arg-type]
+    runs = {}
+    for runner in (None, "local"):
+        out = tmp_path / f"out-{runner}"
+        runs[runner] = detect_flow(images, out, params, dam="d", epoch="e", dask=runner)
+        assert runs[runner]["skipped"].keys() == {"broken.jpg"} and runs[runner]["images"] == 4
+    threads = pd.read_parquet(tmp_path / "out-None" / "detections.parquet")
+    dask = pd.read_parquet(tmp_path / "out-local" / "detections.parquet")
+    assert len(threads) > 0 and threads.equals(dask)
+    for label in (tmp_path / "out-None" / "labels").iterdir():
+        assert label.read_bytes() == (tmp_path / "out-local" / "labels" / label.name).read_bytes()
