@@ -12,7 +12,8 @@ Determinism: the batch order of epoch ``e`` is a permutation drawn from a genera
 seeded with ``(seed, e)``, and image ``i``'s augmentation in it from ``(seed, e, i)``
 (:class:`~damwatch.detect.augment.Augmenter`), so neither depends on where a run was
 resumed; everything else is the saved state (model, EMA, momentum buffers, the Wise-IoU running mean, the
-update count). On CPU the same thread count then gives the same bits.
+update count, and on a GPU the AMP gradient scaler's). On CPU the same thread count then
+gives the same bits.
 """
 
 from __future__ import annotations
@@ -147,6 +148,7 @@ def train(
     stop_after_epochs: int | None = None,
     sidecar_extra: dict[str, Any] | None = None,
     on_epoch: Callable[[dict[str, float]], None] | None = None,
+    device: str | None = None,
 ) -> TrainResult:
     """Train ``model`` in place on ``data`` for ``params.epochs`` epochs.
 
@@ -165,6 +167,11 @@ def train(
         Merged into every sidecar (e.g. data and params hashes).
     on_epoch
         Called with each epoch's history row.
+    device
+        ``cpu``, ``cuda`` …; ``None``: the first GPU when there is one, else the CPU. On
+        a GPU the forward pass and loss run in float16 autocast with a gradient scaler
+        (AMP); on the CPU in float32, bit for bit as without this option. Checkpoints and
+        weights are saved from the CPU either way.
 
     Raises
     ------
@@ -180,7 +187,9 @@ def train(
         raise ConfigError(
             f"detect training: images must be (3, {size}, {size}), not {tuple(data[0][0].shape)}"
         )
-    model.train()
+    dev = torch.device(device or ("cuda" if torch.cuda.is_available() else "cpu"))
+    amp = dev.type == "cuda"
+    model.to(dev).train()
     nb = math.ceil(len(data) / params.batch)
     wiou_momentum = params.wiou_momentum or 1 - 0.05 ** (1 / (params.epochs * nb))
     crit = DetectionLoss(
@@ -192,7 +201,8 @@ def train(
         cls=params.cls_gain,
         dfl=params.dfl_gain,
         wiou_momentum=wiou_momentum,
-    )
+    ).to(dev)
+    scaler = torch.amp.GradScaler(dev.type, enabled=amp)
     decayed, norms, biases = _param_groups(model)
     opt = torch.optim.SGD(
         [
@@ -217,6 +227,9 @@ def train(
     ckpt = out / CHECKPOINT
     if resume:
         start, history = _restore(ckpt, ident, model, ema, opt, crit)
+        scaled = read_sidecar(ckpt).get("grad_scaler")
+        if amp and scaled:
+            scaler.load_state_dict(scaled)
     augment = (
         Augmenter(
             size,
@@ -246,18 +259,23 @@ def train(
                 group["momentum"] = _interp(ni, n_warm, params.warmup_momentum, params.momentum)
             chosen = order[i * params.batch : (i + 1) * params.batch]
             images, targets = _collate([augment(data, epoch, k) if augment else data[k] for k in chosen])
-            loss, parts = crit(model(images), targets)
+            images, targets = images.to(dev, non_blocking=True), targets.to(dev, non_blocking=True)
+            with torch.autocast(dev.type, dtype=torch.float16, enabled=amp):
+                loss, parts = crit(model(images), targets)
             opt.zero_grad(set_to_none=True)
-            loss.backward()
+            scaler.scale(loss).backward()
+            scaler.unscale_(opt)
             nn.utils.clip_grad_norm_(model.parameters(), max_norm=10.0)
-            opt.step()
+            scaler.step(opt)
+            scaler.update()
             ema.update(model)
-            sums += parts
+            sums += parts.detach().float().cpu()
         mean = (sums / nb).tolist()
         row = {"epoch": float(epoch + 1), "box": mean[0], "cls": mean[1], "dfl": mean[2], "loss": sum(mean)}
         row["lr"] = float(opt.param_groups[0]["lr"])
         history.append(row)
-        _save(ckpt, ident | (sidecar_extra or {}), epoch + 1, history, model, ema, opt, crit)
+        scaled = {"grad_scaler": scaler.state_dict()} if amp else {}
+        _save(ckpt, ident | (sidecar_extra or {}) | scaled, epoch + 1, history, model, ema, opt, crit)
         _write_csv(out / METRICS, history)
         if on_epoch is not None:
             on_epoch(row)

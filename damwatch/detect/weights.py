@@ -50,7 +50,7 @@ def sidecar_path(path: str | Path) -> Path:
 
 def write_tensors(path: str | Path, tensors: dict[str, Tensor], sidecar: dict[str, Any]) -> None:
     """Write ``tensors`` (contiguous copies) and the sidecar (``format`` added), each atomically."""
-    blob = save({k: v.detach().contiguous().clone() for k, v in tensors.items()})
+    blob = save({k: v.detach().cpu().contiguous().clone() for k, v in tensors.items()})
     with atomic_file(path) as fh:
         fh.write(blob)
     write_json_atomic({"format": FORMAT, **sidecar}, sidecar_path(path))
