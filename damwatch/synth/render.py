@@ -552,8 +552,9 @@ def supersample_map(
         polys = np.clip(np.rint(corners - [x0, y0]), -big, big).astype(np.int32)
         for tri in polys:  # one by one: fillPoly on a list would cancel where triangles overlap
             cv2.fillConvexPoly(fill, tri, 1)
-        grown = cv2.dilate(fill, kernel)
-        region = grown if n == 3 else grown & (1 - cv2.erode(fill, kernel))
+        region = np.asarray(cv2.dilate(fill, kernel), dtype=np.uint8)
+        if n == 2:  # a large object's shadow: the band round its outline only
+            region[np.asarray(cv2.erode(fill, kernel)) > 0] = 0
         window = out[y0:y1, x0:x1]
         np.maximum(window, region * n, out=window)
     return out
