@@ -12,9 +12,9 @@ the twin's true transform (so that only finding people differs): once with the d
 (``detect.predict``: sliced, the shipped model unless ``--weights``), once with the true
 boxes (``EPOCH/labels``). Scored:
 
-* detection: recall of the true boxes (IoU ≥ 0.5, and the looser "the detection's centre
-  lies in the box, 2 px margin") by size band (``sqrt(w·h)`` < 16, 16–32, ≥ 32 px),
-  precision at the operating threshold;
+* detection (:func:`damwatch.detect.score.match_flight`): recall of the true boxes (IoU ≥
+  0.5, and the looser "a detection's centre lies in the box, 2 px margin") by size band
+  (``sqrt(w·h)`` < 16, 16–32, ≥ 32 px), precision at the operating threshold;
 * the fence: of the people whose true place is in an alarm zone and who are in at least
   one image, the share alerted (an ``inside``/``alarm`` alert on a target that is them),
   and the alerts on targets that are nobody — split into those within 2 m of a true
@@ -36,6 +36,7 @@ from _common import machine, write_result
 
 from damwatch.damconfig import load_dam_config
 from damwatch.dataset import DamData, LocaliseOutputs
+from damwatch.detect.score import match_flight, recall_by_size
 from damwatch.detect.weights import model_hash, read_sidecar, resolve_weights
 from damwatch.fence.zones import Fence
 from damwatch.params import load_params
@@ -44,70 +45,6 @@ from flows.prefect_server import configure_prefect, prefect_server
 
 os.environ.setdefault("PREFECT_HOME", tempfile.mkdtemp(prefix="damwatch-prefect-"))
 configure_prefect()
-
-BANDS = {"tiny": (0.0, 16.0), "small": (16.0, 32.0), "large": (32.0, np.inf)}
-
-
-def _iou(a: np.ndarray, b: np.ndarray) -> float:
-    w = max(0.0, min(a[2], b[2]) - max(a[0], b[0]))
-    h = max(0.0, min(a[3], b[3]) - max(a[1], b[1]))
-    inter = w * h
-    union = (a[2] - a[0]) * (a[3] - a[1]) + (b[2] - b[0]) * (b[3] - b[1]) - inter
-    return inter / union if union > 0 else 0.0
-
-
-def _read_labels(folder: Path, image: str, width: int, height: int) -> list[tuple[np.ndarray, int]]:
-    """``(xyxy px, line number from 1)`` of an image's YOLO lines."""
-    path = folder / f"{Path(image).stem}.txt"
-    out = []
-    if path.is_file():
-        for k, line in enumerate(path.read_text().splitlines(), start=1):
-            _, cx, cy, w, h = (float(v) for v in line.split()[:5])
-            out.append(
-                (
-                    np.array(
-                        [
-                            (cx - w / 2) * width,
-                            (cy - h / 2) * height,
-                            (cx + w / 2) * width,
-                            (cy + h / 2) * height,
-                        ]
-                    ),
-                    k,
-                )
-            )
-    return out
-
-
-def match_detections(
-    labels: Path, truth_boxes: pd.DataFrame, sizes: dict[str, tuple[int, int]]
-) -> tuple[dict[str, str], pd.DataFrame]:
-    """Detection target id → true person id (IoU ≥ 0.5, best first, one each), and per
-    true box whether it was found (``iou``: IoU ≥ 0.5; ``centre``: a detection's centre in it)."""
-    owner: dict[str, str] = {}
-    rows = []
-    for image, boxes in truth_boxes.groupby("image"):
-        width, height = sizes[str(image)]
-        dets = _read_labels(labels, str(image), width, height)
-        taken: set[int] = set()
-        for r in boxes.itertuples():
-            gt = np.array([r.x_min, r.y_min, r.x_max + 1, r.y_max + 1], float)
-            best, best_k = 0.5, None
-            for box, k in dets:
-                if k not in taken and (v := _iou(box, gt)) >= best:
-                    best, best_k = v, k
-            if best_k is not None:
-                taken.add(best_k)
-                owner[f"{image}#{best_k}"] = str(r.id)
-            centre = any(
-                gt[0] - 2 <= (b[0] + b[2]) / 2 <= gt[2] + 2 and gt[1] - 2 <= (b[1] + b[3]) / 2 <= gt[3] + 2
-                for b, _ in dets
-            )
-            size = float(np.sqrt((gt[2] - gt[0]) * (gt[3] - gt[1])))
-            rows.append(
-                {"image": image, "id": r.id, "size_px": size, "iou": best_k is not None, "centre": centre}
-            )
-    return owner, pd.DataFrame(rows)
 
 
 def fence_scores(
@@ -143,18 +80,6 @@ def fence_scores(
         "false_alerts_near_distractors": int(near.sum()),
         "false_alerts_elsewhere": int((~near).sum()),
     }
-
-
-def recall_by_band(found: pd.DataFrame) -> dict[str, Any]:
-    out: dict[str, Any] = {}
-    for name, (lo, hi) in BANDS.items():
-        band = found[(found["size_px"] >= lo) & (found["size_px"] < hi)]
-        out[name] = {
-            "boxes": len(band),
-            "recall_iou50": float(band["iou"].mean()) if len(band) else None,
-            "recall_centre": float(band["centre"].mean()) if len(band) else None,
-        }
-    return out
 
 
 def main() -> None:
@@ -199,22 +124,19 @@ def main() -> None:
                 labels=epoch.labels if source == "true_labels" else None, weights=weights,
             )  # fmt: skip
             seconds = time.perf_counter() - t0
-            labels = Path(summary["labels"])
+            row: dict[str, Any] = {"seconds": round(seconds, 1), "targets": summary["targets"]}
             if source == "true_labels":
                 owner = {k[1]: v for k, v in label_owners(twin.path).items()}
-                found = None
             else:
-                owner, found = match_detections(labels, boxes, sizes)
-            row: dict[str, Any] = {"seconds": round(seconds, 1), "targets": summary["targets"]}
-            if found is not None:
-                n_det = sum(len(_read_labels(labels, i, *sizes[i])) for i in sizes)
+                m = match_flight(Path(summary["labels"]), boxes, sizes)
+                owner = m.owner
                 row |= {
-                    "detections": n_det,
-                    "true_boxes": len(found),
-                    "precision_iou50": len(owner) / n_det if n_det else None,
-                    "recall_iou50": float(found["iou"].mean()) if len(found) else None,
-                    "recall_centre": float(found["centre"].mean()) if len(found) else None,
-                    "recall_by_size": recall_by_band(found),
+                    "detections": m.detections,
+                    "true_boxes": len(m.boxes),
+                    "precision_iou50": len(owner) / m.detections if m.detections else None,
+                    "recall_iou50": float(m.boxes["found"].mean()) if len(m.boxes) else None,
+                    "recall_centre": float(m.boxes["centre_hit"].mean()) if len(m.boxes) else None,
+                    "recall_by_size": recall_by_size(m.boxes),
                     "seconds_per_image": summary["detect"]["seconds_per_image"],
                 }
             row["fence"] = fence_scores(out, owner, people, distractors, fence)

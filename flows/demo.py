@@ -18,6 +18,7 @@ import shutil
 from typing import Any
 
 import numpy as np
+import pandas as pd
 
 from damwatch.atomic import write_json_atomic
 from damwatch.damconfig import load_dam_config
@@ -164,6 +165,7 @@ def _stage_lines(out: DemoOutputs, run: EpochRun, inspection: dict[str, Any], pa
     thermal, compare = stages["thermal"], stages["compare"]
     by_status = ", ".join(f"{n} {k}" for k, n in sorted(thermal.get("by_status", {}).items())) or "none"
     lines = [
+        *_detection_lines(out, run, stages["detect"]),
         f"localisation: {loc['targets']} targets ({methods}) from {loc['images_used']} images",
         f"fence: {fence.get('alerts', 0)} alerts ({by_rule}), {fence.get('dwell_records', 0)} dwell records",
         f"seepage: {thermal.get('anomalies', 0)} cold areas ({by_status})"
@@ -186,6 +188,28 @@ def _stage_lines(out: DemoOutputs, run: EpochRun, inspection: dict[str, Any], pa
     return lines
 
 
+def _detection_lines(out: DemoOutputs, run: EpochRun, stage: dict[str, Any]) -> list[str]:
+    """What the detector found on the first flight, against the twin's true people."""
+    if stage["status"] != "done":
+        return [f"people: detector {_not_done(stage)}"]
+    from damwatch.detect.score import match_flight, recall_by_size
+    from damwatch.ingest.cameras import read_cameras
+
+    epoch = out.twin.epoch(run.path.name)
+    sizes = {
+        r.path.name: (r.meta.width or 0, r.meta.height or 0) for r in read_cameras(epoch.images()).records
+    }
+    truth = pd.read_csv(out.twin.truth.boxes)
+    m = match_flight(run.detect.labels, truth[truth["epoch"] == epoch.id], sizes)
+    bands = recall_by_size(m.boxes)
+    by_size = ", ".join(f"{k} {v['recall']:.2f} of {v['boxes']}" for k, v in bands.items() if v["boxes"])
+    return [
+        f"people: the detector ({stage['model']}, {stage['seconds_per_image']:.1f} s an image) found "
+        f"{stage['detections']}; {len(m.owner)} of the {len(m.boxes)} true boxes at IoU 0.5 "
+        f"(recall by size: {by_size or 'no people'})",
+    ]
+
+
 def _not_done(stage: dict[str, Any]) -> str:
     """A stage that did not finish: its status and why."""
     return f"{stage['status']} ({stage.get('error') or stage.get('note')})"
@@ -197,6 +221,7 @@ def _inspection_line(inspection: dict[str, Any], dam: InspectionOutputs) -> str:
     loc, thermal = stages["localise"], stages["thermal"]
     return (
         f"  {inspection['epoch']}: {inspection['status']} in {inspection['seconds']:.0f} s — "
+        f"{stages.get('detect', {}).get('detections', 0)} people detected, "
         f"{loc.get('targets', 0)} targets, {loc.get('alerts', 0)} alerts, "
         f"{thermal.get('by_status', {}).get('alarm', 0)} seepage alarms → {dam.report(inspection['epoch'])}"
     )

@@ -262,3 +262,32 @@ def test_weights_of_another_imgsz_are_refused_by_evaluate(tmp_path: Path) -> Non
     with pytest.raises(ConfigError, match="variant 'yolov8', not 'dam'"):
         load_model(w, variant="dam")
     assert math.isfinite(float(load_model(w).stride.max()))
+
+
+def test_a_flight_s_detections_matched_to_known_people(tmp_path: Path) -> None:
+    from damwatch.detect.score import match_flight, recall_by_size
+
+    truth = pd.DataFrame(
+        [
+            ("A.JPG", "P1", 10, 10, 20, 30),  # found: the second line overlaps it well
+            ("A.JPG", "P2", 60, 10, 64, 14),  # tiny, missed at IoU 0.5 but its centre is hit
+            ("B.JPG", "P3", 0, 0, 40, 40),  # no detections in B
+        ],
+        columns=["image", "id", "x_min", "y_min", "x_max", "y_max"],
+    )
+    labels = tmp_path / "labels"
+    labels.mkdir()
+    w, h = 100, 50
+    (labels / "A.txt").write_text(
+        f"0 {62 / w} {12 / h} {10 / w} {10 / h} 0.4\n"  # around P2: IoU 16/100, centre inside
+        f"0 {15 / w} {20 / h} {10 / w} {20 / h} 0.9\n"  # P1 exactly
+        f"0 {90 / w} {40 / h} {4 / w} {4 / h} 0.3\n"  # nobody
+    )
+    m = match_flight(labels, truth, {"A.JPG": (w, h), "B.JPG": (w, h), "C.JPG": (w, h)})
+    assert m.owner == {"A.JPG#2": "P1"} and m.detections == 3
+    assert m.boxes.set_index("id")["found"].to_dict() == {"P1": True, "P2": False, "P3": False}
+    assert m.boxes.set_index("id")["centre_hit"].to_dict() == {"P1": True, "P2": True, "P3": False}
+    bands = recall_by_size(m.boxes)
+    assert bands["tiny"] == {"boxes": 2, "recall": 0.5, "centre_recall": 1.0}
+    assert bands["large"] == {"boxes": 1, "recall": 0.0, "centre_recall": 0.0}
+    assert bands["small"]["boxes"] == 0 and bands["small"]["recall"] is None
