@@ -223,7 +223,7 @@ detect:                     # pedestrian detector (issue 12); the shipped model'
   scale: n                  # n | s
   box_loss: wiou3           # ciou | wiou3 (Wise-IoU v3)
   imgsz: 128                # training input side, px, multiple of 32 (paper: 960 on a GPU)
-  epochs: 20                # (paper: 200)
+  epochs: 12                # (paper: 200)
   batch: 8
   lr0: 0.01                 # SGD (paper: 0.01, weight decay 0.0005)
   lrf: 0.01                 # final lr = lr0 · lrf (linear decay)

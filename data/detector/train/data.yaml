@@ -1,0 +1,6 @@
+path: /work/main/data/detector/train
+train: images/train
+val: images/val
+names:
+  0: person
+nc: 1
