@@ -7,10 +7,18 @@ transform or model that made the rows) names the part, so running the same produ
 again replaces its rows instead of doubling them, and different producers sit side by
 side. Every file carries its table's explicit pyarrow schema, whose metadata names the
 table and its ``schema_version``. DuckDB and pandas read the folders directly.
+
+Each append also sets the modification time of the dam's folder, just before the part is
+renamed into place and again after: a reader that keeps a snapshot of the table
+(:mod:`damwatch.query`) finds a dam unchanged by one look at its folder instead of one
+per epoch. A writer killed at any moment leaves the old part or the new one, never half
+of one; what it leaves besides is a hidden temporary file (``.part-….tmp``), which no
+reader reads.
 """
 
 from __future__ import annotations
 
+import os
 import re
 from dataclasses import dataclass
 from pathlib import Path
@@ -238,6 +246,8 @@ def append(
     target = Path(root) / table / f"dam={dam}" / f"epoch={epoch}" / f"part-{producer}.parquet"
     with atomic_file(target) as fh:  # creates the partition folder
         pq.write_table(arrow, fh)
+        os.utime(target.parent.parent)  # before the rename, and after it:
+    os.utime(target.parent.parent)  # the dam's folder changed (damwatch.query's snapshots)
     return target
 
 

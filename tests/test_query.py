@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import os
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -13,9 +15,16 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
 
-from damwatch import store
+from damwatch import query, store
 from damwatch.errors import StoreError
-from damwatch.query import NAMED_QUERIES, QueryError, named_query, run_query
+from damwatch.query import (
+    NAMED_QUERIES,
+    QueryError,
+    named_query,
+    referenced_tables,
+    run_query,
+    snapshot_files,
+)
 
 
 def _rows(table: str, n: int, **columns: Any) -> pd.DataFrame:
@@ -35,8 +44,8 @@ def _rows(table: str, n: int, **columns: Any) -> pd.DataFrame:
     return pd.DataFrame(out)
 
 
-def _append(root: Path, table: str, rows: pd.DataFrame, dam: str, epoch: str) -> None:
-    store.append(root, table, rows, dam=dam, epoch=epoch, crs="local", frame="local", producer="p1")
+def _append(root: Path, table: str, rows: pd.DataFrame, dam: str, epoch: str, producer: str = "p1") -> None:
+    store.append(root, table, rows, dam=dam, epoch=epoch, crs="local", frame="local", producer=producer)
 
 
 @pytest.fixture
@@ -151,7 +160,7 @@ def test_a_part_of_another_schema_version_is_refused(tables: Path) -> None:
     t = pq.read_table(part)
     pq.write_table(t.replace_schema_metadata({"table": "seepage", "schema_version": "99"}), part)
     with pytest.raises(StoreError, match=r"schema version 99 of table 'seepage'.*migrate"):
-        run_query(tables, "SELECT 1")
+        run_query(tables, "SELECT count(*) FROM seepage")
 
 
 def _cli(*args: str, cwd: Path) -> subprocess.CompletedProcess[str]:
@@ -220,3 +229,101 @@ def test_the_query_command(tables: Path, tmp_path: Path) -> None:
         assert "Traceback" not in r.stderr and len(r.stderr.splitlines()) == 1
     both = _cli("SELECT 1", "--named", "seepage_per_epoch", cwd=tmp_path)
     assert both.returncode == 2 and "either SQL or --named" in both.stderr
+
+
+def test_compare_is_the_surface_compare_table(tables: Path) -> None:
+    rows = _rows(
+        "surface_compare",
+        2,
+        stage=["before", "after"],
+        region=["all", "all"],
+        median_m=[0.31, 0.02],
+        n_points=[100, 100],
+    )
+    _append(tables, "surface_compare", rows, "east", "2024-05-06")
+    got = run_query(tables, "SELECT stage, median_m FROM compare ORDER BY median_m")
+    assert got.to_dict("list") == {"stage": ["after", "before"], "median_m": [0.02, 0.31]}
+    same = run_query(tables, "SELECT * FROM compare EXCEPT SELECT * FROM surface_compare")
+    assert same.empty
+    assert run_query(tables / "none", "SELECT count(*) AS n FROM compare")["n"].tolist() == [0]
+
+
+def _snapshot_times(root: Path, table: str) -> dict[str, int]:
+    return {p.name: p.stat().st_mtime_ns for p in snapshot_files(root, table)}
+
+
+def test_snapshots_follow_every_change_through_the_store(
+    tables: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    monkeypatch.setattr(query, "RACY_S", 0.0)  # no second look at folders just written
+
+    def count() -> dict[tuple[str, str], int]:
+        got = run_query(tables, "SELECT dam, epoch, count(*) AS n FROM alerts GROUP BY ALL")
+        return {(r.dam, r.epoch): r.n for r in got.itertuples()}
+
+    first = count()
+    assert sum(first.values()) == 6 and len(snapshot_files(tables, "alerts")) == 2  # east's, west's
+    before = _snapshot_times(tables, "alerts")
+    assert count() == first and _snapshot_times(tables, "alerts") == before  # nothing changed: kept
+
+    one = _rows("alerts", 1, zone=["slope"], rule=["alarm"], status=["inside"], target_id=["T7"])
+    _append(tables, "alerts", one, "west", "2024-07-01")  # a new epoch of one dam
+    assert count() == first | {("west", "2024-07-01"): 1}
+    after = _snapshot_times(tables, "alerts")
+    changed = {name for name in after if after[name] != before[name]}
+    assert len(changed) == 1  # west's bucket rewritten, east's kept
+
+    three = _rows("alerts", 3, zone=["a", "b", "c"], rule=["alarm"] * 3, status=["inside"] * 3)
+    _append(tables, "alerts", three, "east", "2024-05-06")  # the same producer again: replaced
+    _append(tables, "alerts", one, "east", "2024-05-06", producer="p2")  # another producer: added
+    assert count()[("east", "2024-05-06")] == 4
+    shutil.rmtree(tables / "alerts" / "dam=east" / "epoch=2024-05-20")  # an epoch removed
+    assert ("east", "2024-05-20") not in count()
+    shutil.rmtree(tables / "alerts" / "dam=west")  # a dam removed: its bucket goes
+    assert {dam for dam, _ in count()} == {"east"} and len(snapshot_files(tables, "alerts")) == 1
+    direct = store.read(tables, "alerts")
+    assert len(run_query(tables, "SELECT * FROM alerts")) == len(direct) == 5
+
+
+def test_a_folder_just_written_is_looked_at_again(tables: Path) -> None:
+    """A partition written within RACY_S of a snapshot is read again by the next query,
+    whatever the folders' times say (timestamps are coarse)."""
+    first = run_query(tables, "SELECT count(*) AS n FROM seepage")["n"][0]
+    part = store.part_files(tables, "seepage")[0]
+    stamp = part.parent.stat()
+    rows = pq.read_table(part)
+    with open(part, "wb") as fh:  # in place, and the folders' times put back: no trace
+        pq.write_table(rows.slice(0, 1), fh)
+    os.utime(part.parent, ns=(stamp.st_atime_ns, stamp.st_mtime_ns))
+    os.utime(part.parent.parent, ns=(stamp.st_atime_ns, part.parent.parent.stat().st_mtime_ns))
+    assert first == 3 and run_query(tables, "SELECT count(*) AS n FROM seepage")["n"][0] == 1
+
+
+def test_a_lost_or_broken_snapshot_is_made_again(tables: Path) -> None:
+    want = run_query(tables, "SELECT count(*) AS n FROM targets")["n"][0]
+    for bucket in snapshot_files(tables, "targets"):
+        bucket.write_bytes(b"not parquet")
+    assert run_query(tables, "SELECT count(*) AS n FROM targets")["n"][0] == want
+    shutil.rmtree(tables / ".snapshots")
+    assert run_query(tables, "SELECT count(*) AS n FROM targets")["n"][0] == want
+
+
+def test_where_the_tables_cannot_be_written_the_snapshot_is_in_memory(
+    tables: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    def read_only(*_args: Any, **_kwargs: Any) -> Any:
+        raise PermissionError("read-only")
+
+    monkeypatch.setattr(query, "atomic_file", read_only)
+    got = named_query(tables, "pedestrian_hotspots")
+    assert got["observations"].sum() == 4 and not (tables / ".snapshots").exists()
+
+
+def test_only_the_tables_a_query_names_are_brought_up_to_date(tables: Path) -> None:
+    assert referenced_tables("SELECT * FROM alerts a JOIN Targets t USING (dam) -- seepage") == {
+        "alerts",
+        "targets",
+        "seepage",
+    }
+    run_query(tables, "SELECT count(*) FROM alerts")
+    assert snapshot_files(tables, "alerts") and not snapshot_files(tables, "targets")

@@ -93,3 +93,15 @@ def test_version_mismatch_is_refused(tmp_path: Path) -> None:
 def test_empty_read_has_the_schema_columns(tmp_path: Path) -> None:
     df = store.read(tmp_path, "transform_residuals")
     assert df.empty and {"dam", "epoch", "producer", "dX_m"} <= set(df.columns)
+
+
+def test_an_append_marks_the_dams_folder_changed(tmp_path: Path) -> None:
+    """The query snapshots find a changed dam by its folder's time alone (damwatch.query)."""
+    import os
+
+    part = _append(tmp_path, _rows(1))
+    dam_folder = part.parent.parent
+    os.utime(dam_folder, ns=(0, 0))
+    os.utime(part.parent, ns=(0, 0))
+    _append(tmp_path, _rows(2))  # the same partition: only its folder would change by itself
+    assert dam_folder.stat().st_mtime_ns > 0
