@@ -3,14 +3,15 @@
 #   make test        lint, type-check and the whole test suite (what CI runs)
 #   make test-fast   the inner loop: no SfM, no Prefect server (under 3 minutes)
 # Each creates .venv and installs what it needs (system packages too, when root):
-# libusb-1.0-0 for open3d, libimage-exiftool-perl to check the images' metadata.
+# libusb-1.0-0 for open3d, libimage-exiftool-perl to check the images' metadata,
+# chromium to open the report page in a test (tests/test_report_browser.py).
 
 PYTHON ?= $(shell command -v python3.11 || command -v python3)
 VENV   ?= .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.damwatch-installed
 
-.PHONY: demo test test-fast lint typecheck pytest bench clean
+.PHONY: demo test test-fast lint typecheck pytest bench clean system-packages
 
 $(STAMP): pyproject.toml
 	@$(PYTHON) -c 'import sys; assert sys.version_info[:2] == (3, 11), "damwatch needs Python 3.11, found " + sys.version' \
@@ -18,9 +19,17 @@ $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
 	$(BIN)/python -m pip install --quiet -e '.[dev]'
+	@$(MAKE) --no-print-directory system-packages
+	$(BIN)/python -c 'import open3d, pycolmap, torch, prefect, pyproj'
+	touch $(STAMP)
+
+# Debian packages damwatch needs besides Python's (installed when root, else named);
+# also checked before the tests, so that a .venv made before one was added gets it.
+system-packages:
 	@missing=""; \
 	$(BIN)/python -c 'import open3d' 2>/dev/null || missing="$$missing libusb-1.0-0"; \
 	command -v exiftool >/dev/null || missing="$$missing libimage-exiftool-perl"; \
+	command -v chromium >/dev/null || missing="$$missing chromium"; \
 	if [ -n "$$missing" ]; then \
 		if [ "$$(id -u)" = 0 ]; then \
 			echo "installing system packages:$$missing"; \
@@ -29,8 +38,6 @@ $(STAMP): pyproject.toml
 			echo "damwatch needs system packages: sudo apt-get install -y$$missing"; exit 1; \
 		fi; \
 	fi
-	$(BIN)/python -c 'import open3d, pycolmap, torch, prefect, pyproj'
-	touch $(STAMP)
 
 DEMO_OUT ?= demo-out
 
@@ -45,6 +52,7 @@ typecheck: $(STAMP)
 	$(BIN)/mypy
 
 pytest: $(STAMP)
+	@$(MAKE) --no-print-directory system-packages
 	$(BIN)/pytest --durations=15
 
 test-fast: $(STAMP)
