@@ -71,7 +71,7 @@ def test_every_stage_runs_and_the_tables_hold_the_flight(tiny_twin: Path, inspec
     found = store.read(dam.tables, "detections", dam=dam.dam)
     assert len(found) == stages["detect"]["detections"] and set(found["epoch"]) <= {EPOCH}
     located = json.loads(run.localise.summary.read_text())
-    assert Path(located["labels"]).parent.name.startswith("detect-")  # the detect task's label files
+    assert located["labels"] == str(run.detect.labels)  # what the detector found, placed
     assert stages["thermal"]["anomalies"] >= 1
     # the registered cloud sits on the scan, and no worse than the GNSS-only one
     assert abs(stages["compare"]["after_median_m"]) < 0.05

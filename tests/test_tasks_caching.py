@@ -25,7 +25,7 @@ from tasks.sfm import sfm_task
 from tasks.transform import fit_transform_task
 
 #: What a stored result's file name may be: only the cached tasks persist their results.
-STORED_NAME = re.compile(r"(localise|sfm|thermal-detect|transform)-[0-9a-f]{64}")
+STORED_NAME = re.compile(r"(detect|localise|sfm|thermal-detect|train|transform)-[0-9a-f]{64}")
 
 
 def _context(task: Any, storage: Path) -> SimpleNamespace:
