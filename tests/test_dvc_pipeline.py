@@ -106,6 +106,18 @@ def test_dvc_repro(tmp_path: Path) -> None:
     again = _run([dvc, "repro"], tmp_path, env)
     assert "Running stage" not in again
 
+    # an experiment: another variant trained beside the committed pipeline, its scores shown
+    _run(["git", "add", "-A"], tmp_path, env)
+    _run(["git", "commit", "-qm", "tiny"], tmp_path, env)
+    exp = _run([dvc, "exp", "run", "-S", "detect.variant=yolov8-p2"], tmp_path, env)
+    assert "Running stage 'kfold'" in exp and "Running stage 'detector_data'" not in exp
+    shown = json.loads(_run([dvc, "exp", "show", "--json"], tmp_path, env))
+    text = json.dumps(shown)
+    assert '"yolov8-p2"' in text and "map50" in text
+    assert (
+        json.loads((models / "detector.json").read_text())["variant"] == "yolov8-p2"
+    )  # run in the workspace
+
     params = tmp_path / "params.yaml"
     params.write_text(params.read_text().replace("height_order: 2", "height_order: 1"))
     changed = _run([dvc, "repro"], tmp_path, env)
