@@ -813,6 +813,7 @@ def detect_evaluate(
     params_file: ParamsOpt = None,
 ) -> None:
     """Score a model on labelled images: P, R, F1, mAP50, mAP50-95, AP by person size."""
+    from damwatch.atomic import write_json_atomic
     from damwatch.detect.evaluate import evaluate_images, evaluation_doc, plot_pr_curve
     from damwatch.detect.predict import ModelPredictor
     from damwatch.detect.sources import read_dataset
@@ -845,8 +846,6 @@ def detect_evaluate(
         "sliced": bool(sliced),
         "skipped": len(dataset.skipped) + len(ev.skipped),
     }
-    from damwatch.atomic import write_json_atomic
-
     write_json_atomic(doc, out)
     stem = out.with_name(out.stem + "_pr")
     plot_pr_curve(
@@ -871,6 +870,8 @@ def detect_predict(
     params_file: ParamsOpt = None,
 ) -> None:
     """Detect people in a folder of images: YOLO labels with scores and a parquet table."""
+    import time
+
     from damwatch.atomic import atomic_file, write_json_atomic
     from damwatch.dataset import DetectOutputs
     from damwatch.detect.infer import predict_folder
@@ -887,8 +888,6 @@ def detect_predict(
     model, side = load_model(path), read_sidecar(path)
     imgsz = int(side["imgsz"])
     outputs = DetectOutputs(out)
-    import time
-
     t0 = time.perf_counter()
     with _long_run(None, False, prefect=False):
         done = predict_folder(
