@@ -872,12 +872,11 @@ def detect_predict(
     """Detect people in a folder of images: YOLO labels with scores and a parquet table."""
     import time
 
-    from damwatch.atomic import atomic_file, write_json_atomic
     from damwatch.dataset import DetectOutputs
     from damwatch.detect.infer import predict_folder
-    from damwatch.detect.output import detections_frame
     from damwatch.detect.predict import ModelPredictor
-    from damwatch.detect.weights import load_model, model_hash, read_sidecar
+    from damwatch.detect.weights import load_model, read_sidecar
+    from flows.detect import record_detections
 
     if not images.is_dir():
         raise DamwatchError(f"{images}: no such folder (--images)")
@@ -901,22 +900,8 @@ def detect_predict(
             full_frame=p.full_frame,
         )
     seconds = time.perf_counter() - t0
-    names = {int(k): str(v) for k, v in (side.get("names") or {"0": "person"}).items()}
-    frame = detections_frame(done.detections, done.sizes, names, model_hash(path))
-    with atomic_file(outputs.detections) as fh:
-        frame.to_parquet(fh, index=False)
-    write_json_atomic(
-        {
-            "images": len(done.detections),
-            "detections": len(frame),
-            "skipped": done.skipped,
-            "seconds_per_image": seconds / max(len(done.detections), 1),
-            "weights": str(path),
-            "model": model_hash(path),
-            "detect_predict": p.model_dump(mode="json"),
-        }
-        | params.provenance(),
-        outputs.summary,
+    frame, _ = record_detections(
+        outputs, done.detections, done.sizes, done.skipped, path, seconds, p, params.provenance()
     )
     for name, reason in done.skipped.items():
         typer.echo(f"skipped: {name}: {reason}", err=True)

@@ -24,6 +24,7 @@ import time
 from pathlib import Path
 from typing import Any
 
+import pandas as pd
 import torch
 from prefect import flow, unmapped
 
@@ -47,7 +48,7 @@ from damwatch.params import Params, PredictParams
 from flows.runners import task_runner
 from tasks.detect import detect_task, train_task
 
-__all__ = ["ablation_flow", "detect_flow", "kfold_flow", "train_flow"]
+__all__ = ["ablation_flow", "detect_flow", "kfold_flow", "record_detections", "train_flow"]
 
 
 @flow(name="detect-images", persist_result=False)
@@ -99,7 +100,6 @@ def detect_flow(
     )
     if not files:
         raise InputFileError(Path(images), "no images to search (JPEG, PNG, TIFF or BMP files)")
-    names = {int(k): str(v) for k, v in (read_sidecar(path).get("names") or {"0": "person"}).items()}
     t0 = time.perf_counter()
     threads = torch.get_num_threads()
     try:
@@ -108,15 +108,15 @@ def detect_flow(
         torch.set_num_threads(threads)
     seconds = time.perf_counter() - t0
     done = {r["image"]: r for r in found if "error" not in r}
-    skipped = {r["image"]: r["error"] for r in found if "error" in r}
     dets = {n: torch.tensor(r["detections"], dtype=torch.float64).reshape(-1, 6) for n, r in done.items()}
     sizes = {n: (int(r["width"]), int(r["height"])) for n, r in done.items()}
     for name, d in dets.items():
         write_yolo_predictions(outputs.labels / f"{Path(name).stem}.txt", d, *sizes[name])
-    mhash = model_hash(path)
-    rows = detections_frame(dets, sizes, names, mhash)
-    with atomic_file(outputs.detections) as fh:
-        rows.to_parquet(fh, index=False)
+    skipped = {r["image"]: r["error"] for r in found if "error" in r}
+    rows, summary = record_detections(
+        outputs, dets, sizes, skipped, path, seconds, p.detect.predict, p.provenance(),
+        extra={"epoch": epoch, "task_runner": dask or "threads"},
+    )  # fmt: skip
     store.append(
         tables or out / "tables",
         "detections",
@@ -125,22 +125,57 @@ def detect_flow(
         epoch=epoch,
         crs="",
         frame="image",
-        producer=mhash,
+        producer=summary["model"],
     )
+    return summary
+
+
+def record_detections(
+    outputs: DetectOutputs,
+    detections: dict[str, torch.Tensor],
+    sizes: dict[str, tuple[int, int]],
+    skipped: dict[str, str],
+    weights: Path,
+    seconds: float,
+    predict: PredictParams,
+    provenance: dict[str, Any],
+    extra: dict[str, Any] | None = None,
+) -> tuple[pd.DataFrame, dict[str, Any]]:
+    """Write a detection run's ``detections.parquet`` and ``detect.json`` (the label files
+    are the caller's); return the table's rows and the summary.
+
+    Parameters
+    ----------
+    detections, sizes
+        Image file name → ``(n, 6)`` detections in its pixels, and its ``(width, height)``.
+    skipped
+        Image file name → why it was not searched.
+    seconds
+        Wall time of the search.
+    predict, provenance
+        The settings it ran with, and the params file and values (recorded).
+    """
+    side = read_sidecar(weights)
+    names = {int(k): str(v) for k, v in (side.get("names") or {"0": "person"}).items()}
+    mhash = model_hash(weights)
+    rows = detections_frame(detections, sizes, names, mhash)
+    with atomic_file(outputs.detections) as fh:
+        rows.to_parquet(fh, index=False)
+    searched = len(detections) + len(skipped)
     summary = {
         "damwatch_detect": 1,
-        "epoch": epoch,
-        "weights": str(path),
+        **(extra or {}),
+        "weights": str(weights),
         "model": mhash,
-        "images": len(done),
+        "images": len(detections),
         "detections": len(rows),
         "skipped": skipped,
-        "seconds_per_image": seconds / max(len(files), 1),
-        "task_runner": dask or "threads",
+        "seconds_per_image": seconds / max(searched, 1),
         "labels": str(outputs.labels),
-    } | p.provenance()
+        "detect_predict": predict.model_dump(mode="json"),
+    } | provenance
     write_json_atomic(summary, outputs.summary)
-    return summary
+    return rows, summary
 
 
 @flow(name="detector-kfold", persist_result=False)
@@ -249,6 +284,7 @@ def ablation_flow(
     p = params or Params()
     cache = cache_root or out.parent / ".cache"
     test_set = read_dataset(test)
+    n_train = len(read_dataset(data).items)
     rows = []
     for variant, box_loss in configs:
         training = p.detect.training() | {"variant": variant, "box_loss": box_loss}
@@ -273,7 +309,7 @@ def ablation_flow(
         r["map50_minus_first"] = r["map50"] - base if base is not None else None
     doc = {
         "training": p.detect.training(),
-        "train_images": len(read_dataset(data).items),
+        "train_images": n_train,
         "test_images": len(test_set.items),
         "test_boxes": int(sum(len(i.boxes) for i in test_set.items)),
         "torch_threads": torch.get_num_threads(),

@@ -17,23 +17,12 @@ import pandas as pd
 from torch import Tensor
 
 from damwatch.atomic import atomic_file
+from damwatch.store import TABLES
 
 __all__ = ["DETECTION_COLUMNS", "detections_frame", "format_yolo_lines", "write_yolo_predictions"]
 
-DETECTION_COLUMNS = (
-    "image",
-    "class_name",
-    "class_id",
-    "x0_px",
-    "y0_px",
-    "x1_px",
-    "y1_px",
-    "score",
-    "width_px",
-    "height_px",
-    "model",
-)
-"""The ``detections`` table's own columns, in order."""
+DETECTION_COLUMNS = tuple(f.name for f in TABLES["detections"].fields)
+"""The ``detections`` table's own columns, in order (its schema in :mod:`damwatch.store`)."""
 
 
 def format_yolo_lines(dets: Tensor, width: int, height: int) -> list[str]:
