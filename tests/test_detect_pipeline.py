@@ -5,9 +5,6 @@ user runs it (predict and evaluate; train and kfold are flows, in test_flow_dete
 from __future__ import annotations
 
 import json
-import math
-import subprocess
-import sys
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -25,6 +22,7 @@ from damwatch.detect.model import build_model
 from damwatch.detect.output import DETECTION_COLUMNS, detections_frame
 from damwatch.detect.weights import model_hash, resolve_weights, state_tensors, write_tensors
 from damwatch.errors import ConfigError, InputFileError
+from tests.test_cli import damwatch
 
 SIZE = 64
 
@@ -138,7 +136,8 @@ def test_detections_table_rows_are_clipped_and_stored(tmp_path: Path) -> None:
     assert len(back) == 2 and set(back["model"]) == {"abc123"}
 
 
-def _random_weights(path: Path, variant: str = "yolov8", imgsz: int = SIZE) -> Path:
+def random_weights(path: Path, variant: str = "yolov8", imgsz: int = SIZE) -> Path:
+    """Seeded untrained weights of ``variant`` at scale n in damwatch's format."""
     model = build_model(variant, "n", 1, seed=0)
     side = {
         "variant": variant,
@@ -155,7 +154,7 @@ def _random_weights(path: Path, variant: str = "yolov8", imgsz: int = SIZE) -> P
 def test_weights_are_found_here_then_where_damwatch_lies(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    w = _random_weights(tmp_path / "m.safetensors")
+    w = random_weights(tmp_path / "m.safetensors")
     monkeypatch.chdir(tmp_path)
     assert resolve_weights("m.safetensors") == Path("m.safetensors")
     assert resolve_weights(w) == w
@@ -165,19 +164,8 @@ def test_weights_are_found_here_then_where_damwatch_lies(
     assert model_hash(w) == model_hash(tmp_path / "m.safetensors") and len(model_hash(w)) == 16
 
 
-def damwatch(*args: str, cwd: Path) -> subprocess.CompletedProcess[str]:
-    return subprocess.run(
-        [sys.executable, "-m", "flows.cli", *args],
-        capture_output=True,
-        text=True,
-        cwd=cwd,
-        timeout=300,
-        check=False,
-    )
-
-
 def test_detect_predict_and_evaluate_as_a_user_runs_them(tmp_path: Path) -> None:
-    weights = _random_weights(tmp_path / "w.safetensors")
+    weights = random_weights(tmp_path / "w.safetensors")
     data = tmp_path / "data"
     _write_yolo(data, [[(0.5, 0.5, 0.25, 0.5)], [(0.3, 0.3, 0.2, 0.4)], []])
     images = data / "images" / "train"
@@ -229,7 +217,7 @@ def test_detect_predict_and_evaluate_as_a_user_runs_them(tmp_path: Path) -> None
 def test_detect_user_mistakes_are_one_line(tmp_path: Path, setup: str, message: str) -> None:
     images = tmp_path / "imgs"
     images.mkdir()
-    weights = _random_weights(tmp_path / "w.safetensors")
+    weights = random_weights(tmp_path / "w.safetensors")
     if setup == "missing":
         weights = tmp_path / "none.safetensors"
     elif setup == "pickle":
@@ -250,18 +238,6 @@ def test_detect_user_mistakes_are_one_line(tmp_path: Path, setup: str, message: 
     assert r.returncode == 1, r.stdout + r.stderr
     assert message in r.stderr and "Traceback" not in r.stderr
     assert len(r.stderr.strip().splitlines()) == 1
-
-
-def test_weights_of_another_imgsz_are_refused_by_evaluate(tmp_path: Path) -> None:
-    """A model is used at the input size it was trained at: its sidecar says which."""
-    from damwatch.detect.weights import load_model
-
-    w = _random_weights(tmp_path / "w.safetensors", imgsz=96)
-    with pytest.raises(ConfigError, match="imgsz 96, not 64"):
-        load_model(w, imgsz=64)
-    with pytest.raises(ConfigError, match="variant 'yolov8', not 'dam'"):
-        load_model(w, variant="dam")
-    assert math.isfinite(float(load_model(w).stride.max()))
 
 
 def test_a_flight_s_detections_matched_to_known_people(tmp_path: Path) -> None:

@@ -99,9 +99,8 @@ def test_the_same_tables_from_threads_and_from_a_two_worker_dask_cluster(
     import pandas as pd
 
     from damwatch.dataset import DamData
-    from damwatch.detect.model import build_model
-    from damwatch.detect.weights import state_tensors, write_tensors
     from flows.detect import detect_flow
+    from tests.test_detect_pipeline import random_weights
 
     images = tmp_path / "images"
     images.mkdir()
@@ -109,16 +108,7 @@ def test_the_same_tables_from_threads_and_from_a_two_worker_dask_cluster(
     for jpg in sorted(flight.images().glob("*.JPG"))[:4]:  # a corner of each: 12 tiles, not 192
         cv2.imwrite(str(images / jpg.name), cv2.imread(str(jpg))[:128, :192])
     (images / "broken.jpg").write_bytes(b"\xff\xd8 not a JPEG")
-    weights = tmp_path / "w.safetensors"
-    side = {
-        "variant": "yolov8",
-        "scale": "n",
-        "nc": 1,
-        "imgsz": 64,
-        "box_loss": "ciou",
-        "names": {"0": "person"},
-    }
-    write_tensors(weights, state_tensors(build_model("yolov8", "n", 1, seed=0), "model."), side)
+    weights = random_weights(tmp_path / "w.safetensors", imgsz=64)
     params = Params(detect=DetectParams(predict={"conf_thres": 0.01, "weights": str(weights)}))  # type: ignore[arg-type]
     runs = {}
     for runner in (None, "local"):
