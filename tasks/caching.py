@@ -25,6 +25,7 @@ from __future__ import annotations
 import ast
 import hashlib
 import json
+import threading
 import time
 from collections.abc import Callable
 from functools import cache, lru_cache
@@ -185,6 +186,9 @@ def closure_hash(module: str, root: Path = SOURCE_ROOT) -> str:
     return h.hexdigest()
 
 
+_CLOSURE_LOCK = threading.Lock()
+
+
 @cache
 def code_hash(module: str) -> str:
     """:func:`closure_hash` of an installed module, computed once per process.
@@ -196,7 +200,8 @@ def code_hash(module: str) -> str:
     """
     if _module_file(module, SOURCE_ROOT) is None:
         raise DamwatchError(f"{module}: no source under {SOURCE_ROOT}; its cache key cannot hash its code")
-    return closure_hash(module)
+    with _CLOSURE_LOCK:  # tasks mapped over threads key at once; Python 3.11's ast is not thread-safe
+        return closure_hash(module)
 
 
 def value_hash(value: Any) -> str:
