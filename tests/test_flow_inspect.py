@@ -9,8 +9,11 @@ import re
 import shutil
 import subprocess
 import sys
+import time
+from collections.abc import Callable
 from pathlib import Path
 
+import httpx
 import pytest
 
 from damwatch import store
@@ -168,3 +171,113 @@ def test_the_run_and_serve_commands(tiny_twin: Path, inspected: tuple, tmp_path:
     assert [s.schedule.cron for s in west.schedules] == ["0 9 * * 1"] and not deployments[name].schedules
     assert west.parameters["dam_config"] == str((dams / "west.yaml").resolve())
     assert west.parameters["results"] == str(results.resolve())
+
+
+def _free_port() -> int:
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def _wait_for(
+    check: Callable[[], object], what: str, seconds: float, *procs: subprocess.Popen[str]
+) -> object:
+    """Poll ``check`` until it returns something truthy; fail naming ``what`` (and a dead process)."""
+    deadline = time.monotonic() + seconds
+    while time.monotonic() < deadline:
+        for p in procs:
+            if p.poll() is not None:
+                pytest.fail(f"{what}: {p.args[:3]} exited with {p.returncode}")
+        try:
+            found = check()
+        except httpx.HTTPError:
+            found = None
+        if found:
+            return found
+        time.sleep(1.0)
+    pytest.fail(f"{what}: not within {seconds:.0f} s")
+
+
+def test_a_served_deployment_runs_on_a_real_prefect_server(
+    tiny_twin: Path,
+    inspected: tuple,  # type: ignore[type-arg]
+    tmp_path: Path,
+) -> None:
+    """``prefect server start`` on 127.0.0.1 with a new home; ``damwatch serve`` on it; a run of
+    the dam's deployment triggered through the server's API completes and writes the tables.
+
+    A new results folder, where the flight is still to be inspected: the reconstruction is
+    made again (its key holds the results folder's cache, where it writes), while the
+    serving process shares the session's result storage, so the per-image detections the
+    module's inspection made are cache hits.
+    """
+    from prefect.settings import PREFECT_LOCAL_STORAGE_PATH
+
+    name = load_dam_config(DamData(tiny_twin).dam_config).name
+    dams = tmp_path / "dams"
+    dams.mkdir()
+    (dams / "dam.yaml").symlink_to(DamData(tiny_twin).dam_config)  # its GCP and zone files beside it
+    results = tmp_path / "results"
+    api = f"http://127.0.0.1:{_free_port()}/api"
+    home = tmp_path / "server-home"  # no database yet: the server migrates a new one
+    env = os.environ | {
+        "PREFECT_HOME": str(home),
+        "PREFECT_API_URL": api,
+        "PREFECT_LOCAL_STORAGE_PATH": str(PREFECT_LOCAL_STORAGE_PATH.value()),
+        "PREFECT_SERVER_ANALYTICS_ENABLED": "false",
+    }
+    env.pop("PREFECT_API_DATABASE_CONNECTION_URL", None)
+    env.pop("PREFECT_SERVER_DATABASE_CONNECTION_URL", None)
+    port = api.split(":")[2].split("/", maxsplit=1)[0]
+    logs = {n: (tmp_path / f"{n}.log").open("w") for n in ("server", "serve")}
+    prefect = str(Path(sys.executable).parent / "prefect")
+    server = subprocess.Popen(
+        [prefect, "server", "start", "--host", "127.0.0.1", "--port", port],
+        env=env, cwd=tmp_path, stdout=logs["server"], stderr=subprocess.STDOUT, text=True,
+    )  # fmt: skip
+    served = None
+    try:
+        _wait_for(lambda: httpx.get(f"{api}/health", timeout=5).is_success, "the server", 300, server)
+        served = subprocess.Popen(
+            [sys.executable, "-m", "flows.cli", "serve", str(dams), "--results", str(results)],
+            env=env, cwd=tmp_path, stdout=logs["serve"], stderr=subprocess.STDOUT, text=True,
+        )  # fmt: skip
+        url = f"{api}/deployments/name/scheduled-inspection/{name}"
+        deployment = _wait_for(
+            lambda: (r := httpx.get(url, timeout=5)).is_success and r.json(), "the deployment", 120, served
+        )
+        assert isinstance(deployment, dict) and deployment["parameters"]["results"] == str(results.resolve())
+        run = httpx.post(f"{api}/deployments/{deployment['id']}/create_flow_run", json={}, timeout=10)
+        run.raise_for_status()
+        run_url = f"{api}/flow_runs/{run.json()['id']}"
+
+        def finished() -> dict | None:  # type: ignore[type-arg]
+            state = httpx.get(run_url, timeout=5).json()["state"]
+            return state if state["type"] in ("COMPLETED", "FAILED", "CRASHED", "CANCELLED") else None
+
+        state = _wait_for(finished, "the flow run", 600, served)
+        assert isinstance(state, dict) and state["type"] == "COMPLETED", (tmp_path / "serve.log").read_text()
+    finally:
+        for p in (served, server):
+            if p is not None:
+                p.terminate()
+                try:
+                    p.wait(timeout=30)
+                except subprocess.TimeoutExpired:
+                    p.kill()
+        for f in logs.values():
+            f.close()
+    dam = InspectionOutputs(results, name)
+    assert dam.inspected() == [EPOCH]
+    summary = json.loads(dam.epoch(EPOCH).summary.read_text())
+    assert summary["status"] == "complete" and summary["failed"] == []
+    sfm = summary["stages"]["sfm"]
+    assert sfm["registered"] >= 0.9 * sfm["images"] and summary["stages"]["localise"]["targets"] > 0
+    detect_cached = inspected[1]["stages"]["detect"]
+    assert (
+        summary["stages"]["detect"]["detections"] == detect_cached["detections"]
+    )  # the same model, the same images
+    for table in ("targets", "alerts", "detections", "seepage", "surface_compare"):
+        assert not store.read(dam.tables, table, dam=name).empty, table
