@@ -17,7 +17,9 @@ Cached results are stored as plain JSON (:data:`RESULT_SERIALIZER`), never pickl
 Prefect reads it: Prefect decodes a record with the serializer the *record* names, not
 the task's, so a pickle written into the result storage would otherwise be unpickled on
 a cache hit. Prefect logs the refusal as an error computing the cache key and runs the
-task afresh, without caching it, until the file is deleted.
+task afresh, without caching it, until the file is deleted. A record that is no JSON at
+all (torn by a writer killed mid-way) is removed instead, and the task runs and caches
+anew (:func:`check_stored_record`).
 """
 
 from __future__ import annotations
@@ -25,6 +27,7 @@ from __future__ import annotations
 import ast
 import hashlib
 import json
+import logging
 import threading
 import time
 from collections.abc import Callable
@@ -55,6 +58,7 @@ __all__ = [
     "value_hash",
 ]
 
+_LOG = logging.getLogger(__name__)
 _CHUNK = 1 << 20
 _RACY_NS = 2_000_000_000  # files changed in the last 2 s are hashed afresh (as git does)
 
@@ -263,19 +267,28 @@ def _check_record_of(context: Any, key: str) -> None:
 def check_stored_record(path: Path) -> None:
     """Refuse a stored result record whose serializer is not :data:`RESULT_SERIALIZER`.
 
+    A file that is no JSON at all is a record torn by a writer killed mid-way (Prefect
+    writes records in place): it is removed and logged, so that the task runs afresh and
+    stores a whole one, as if nothing had been stored. Nothing in it is read.
+
     Raises
     ------
     UnsafeCacheRecordError
-        The file is no JSON record, or names another serializer (``pickle``, or JSON with
-        decoder hooks that import names from the file).
+        The file is a JSON document but no record, or names another serializer
+        (``pickle``, or JSON with decoder hooks that import names from the file).
     """
     if not path.is_file():
         return
     want = RESULT_SERIALIZER.model_dump()
     try:
         record = json.loads(path.read_bytes())
+    except ValueError:  # no JSON at all: torn by a killed writer (or raw bytes planted)
+        _LOG.warning("%s: a cached task result cut short (not JSON); removed, the task runs afresh", path)
+        path.unlink(missing_ok=True)
+        return
+    try:
         serializer = record["metadata"]["serializer"]
-    except (ValueError, KeyError, TypeError):
+    except (KeyError, TypeError):
         serializer = None
     if serializer != want:
         raise UnsafeCacheRecordError(

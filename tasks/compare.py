@@ -22,6 +22,7 @@ from damwatch.compare.pipeline import change_map, compare_clouds, distance_histo
 from damwatch.compare.prepare import REGIONS
 from damwatch.dataset import CompareOutputs
 from damwatch.params import CompareParams
+from tasks.retry import RETRY_TRANSIENT
 
 __all__ = ["change_task", "cloud_compare_task", "compare_producer", "compare_rows", "save_compare_rows_task"]
 
@@ -34,7 +35,7 @@ def compare_producer(document: dict[str, Any]) -> str:
     return hashlib.sha256(json.dumps(core, sort_keys=True, default=str).encode()).hexdigest()[:16]
 
 
-@task(name="compare", persist_result=False)
+@task(**RETRY_TRANSIENT, name="compare", persist_result=False)
 def cloud_compare_task(
     cloud: Path,
     scan: Path,
@@ -80,7 +81,7 @@ def cloud_compare_task(
     }
 
 
-@task(name="compare-epochs", persist_result=False)
+@task(**RETRY_TRANSIENT, name="compare-epochs", persist_result=False)
 def change_task(
     first: Path,
     second: Path,
@@ -150,7 +151,7 @@ def compare_rows(document: dict[str, Any], stage: str, reference_epoch: str = ""
     return pd.DataFrame(rows)
 
 
-@task(name="compare-save-rows", persist_result=False)
+@task(**RETRY_TRANSIENT, name="compare-save-rows", persist_result=False)
 def save_compare_rows_task(rows: pd.DataFrame, tables: Path, dam: str, epoch: str, producer: str) -> Path:
     """Append comparison rows to the ``surface_compare`` table of one dam and epoch."""
     return store.append(

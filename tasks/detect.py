@@ -28,6 +28,7 @@ from damwatch.detect.weights import load_model, model_hash, read_sidecar
 from damwatch.errors import ConfigError, InputFileError
 from damwatch.params import DetectParams, PredictParams
 from tasks.caching import RESULT_SERIALIZER, cache_key_ignoring, code_hash, content_cache_key, task_cache_key
+from tasks.retry import RETRY_TRANSIENT
 
 __all__ = ["detect_task", "detect_workdir", "train_task"]
 
@@ -48,6 +49,7 @@ def _model(weights: str, digest: str) -> tuple[DetectionModel, dict[str, Any]]:
 
 
 @task(
+    **RETRY_TRANSIENT,
     name="detect",
     cache_key_fn=content_cache_key,
     persist_result=True,
@@ -90,6 +92,7 @@ def detect_task(image: Path, weights: Path, params: PredictParams) -> dict[str, 
 
 
 @task(
+    **RETRY_TRANSIENT,
     name="train",
     cache_key_fn=cache_key_ignoring("cache_root"),
     persist_result=True,

@@ -17,11 +17,12 @@ from damwatch.projection import Projection
 from damwatch.sfm.gcps import GcpObservation, GroundControl
 from damwatch.sfm.georef import Georeference, georeference
 from damwatch.sfm.reconstruct import load_model
+from tasks.retry import RETRY_TRANSIENT
 
 __all__ = ["georeference_task"]
 
 
-@task(name="georeference", persist_result=False)
+@task(**RETRY_TRANSIENT, name="georeference", persist_result=False)
 def georeference_task(
     workdir: Path,
     table: CameraTable,

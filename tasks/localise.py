@@ -26,6 +26,7 @@ from damwatch.params import FenceParams, IngestParams, LocaliseParams
 from damwatch.sfm.priors import camera_guess
 from damwatch.transform.io import read_transform, transform_covariance
 from tasks.caching import RESULT_SERIALIZER, cache_key_ignoring, code_hash, task_cache_key, value_hash
+from tasks.retry import RETRY_TRANSIENT
 
 __all__ = ["fence_task", "localise_task", "localise_workdir", "save_table_task", "targets_producer"]
 
@@ -38,6 +39,7 @@ def localise_workdir(cache_root: Path, inputs: dict[str, Any]) -> Path:
 
 
 @task(
+    **RETRY_TRANSIENT,
     name="localise",
     cache_key_fn=cache_key_ignoring("cache_root"),
     persist_result=True,
@@ -146,7 +148,7 @@ def targets_producer(transform_doc: dict[str, Any], params: LocaliseParams, labe
     return h.hexdigest()[:16]
 
 
-@task(name="save-table", persist_result=False)
+@task(**RETRY_TRANSIENT, name="save-table", persist_result=False)
 def save_table_task(
     rows: pd.DataFrame, tables: Path, table: str, *, dam: str, epoch: str, crs: str, producer: str
 ) -> Path:

@@ -20,11 +20,12 @@ from damwatch.projection import Projection
 from damwatch.sfm.priors import sfm_inputs
 from damwatch.sfm.reconstruct import reconstruct
 from tasks.caching import RESULT_SERIALIZER, code_hash, content_cache_key, value_hash
+from tasks.retry import RETRY_TRANSIENT
 
 __all__ = ["ingest_task", "sfm_task", "sfm_workdir"]
 
 
-@task(name="ingest", persist_result=False)
+@task(**RETRY_TRANSIENT, name="ingest", persist_result=False)
 def ingest_task(images: Path) -> CameraTable:
     """Read the images' metadata (fast: headers only; not cached)."""
     return read_cameras(images)
@@ -50,7 +51,13 @@ def sfm_workdir(
     return cache_root / f"sfm-{h.hexdigest()[:20]}"
 
 
-@task(name="sfm", cache_key_fn=content_cache_key, persist_result=True, result_serializer=RESULT_SERIALIZER)
+@task(
+    **RETRY_TRANSIENT,
+    name="sfm",
+    cache_key_fn=content_cache_key,
+    persist_result=True,
+    result_serializer=RESULT_SERIALIZER,
+)
 def sfm_task(
     images: Path, projection_spec: Any, ingest: IngestParams, params: SfmParams, cache_root: str
 ) -> dict[str, Any]:

@@ -29,6 +29,7 @@ from damwatch.thermal.place import Zones
 from damwatch.thermal.read import read_thermal_folder
 from damwatch.transform.io import read_transform
 from tasks.caching import RESULT_SERIALIZER, cache_key_ignoring, code_hash, task_cache_key, value_hash
+from tasks.retry import RETRY_TRANSIENT
 
 __all__ = ["read_anomalies", "thermal_detect_task", "thermal_producer", "thermal_workdir", "write_json"]
 
@@ -49,6 +50,7 @@ def thermal_producer(transform_doc: dict[str, Any], params: ThermalParams, surfa
 
 
 @task(
+    **RETRY_TRANSIENT,
     name="thermal-detect",
     cache_key_fn=cache_key_ignoring("cache_root"),
     persist_result=True,

@@ -17,6 +17,7 @@ from damwatch.projection import Projection
 from damwatch.transform import fit_transform, read_pairs_csv
 from damwatch.transform.io import transform_document
 from tasks.caching import RESULT_SERIALIZER, content_cache_key
+from tasks.retry import RETRY_TRANSIENT
 
 __all__ = ["fit_transform_task", "save_residuals_task", "save_transform_task", "transform_hash"]
 
@@ -28,7 +29,11 @@ def transform_hash(document: dict[str, Any]) -> str:
 
 
 @task(
-    name="transform", cache_key_fn=content_cache_key, persist_result=True, result_serializer=RESULT_SERIALIZER
+    **RETRY_TRANSIENT,
+    name="transform",
+    cache_key_fn=content_cache_key,
+    persist_result=True,
+    result_serializer=RESULT_SERIALIZER,
 )
 def fit_transform_task(
     pairs_csv: Path, projection_spec: str | dict[str, Any], params: TransformParams
@@ -41,7 +46,7 @@ def fit_transform_task(
     return transform_document(result, fit_settings=params.model_dump(), pairs=pairs)
 
 
-@task(name="transform-save", persist_result=False)
+@task(**RETRY_TRANSIENT, name="transform-save", persist_result=False)
 def save_transform_task(document: dict[str, Any], out: Path, params_file: str | None) -> Path:
     """Write a fitted transform's document to ``out`` (``transform.json``), whole or not at all.
 
@@ -52,7 +57,7 @@ def save_transform_task(document: dict[str, Any], out: Path, params_file: str | 
     return out
 
 
-@task(name="transform-save-residuals", persist_result=False)
+@task(**RETRY_TRANSIENT, name="transform-save-residuals", persist_result=False)
 def save_residuals_task(document: dict[str, Any], tables: Path, dam: str, epoch: str) -> Path:
     """Append the residual rows of a fitted transform to the ``transform_residuals`` table."""
     rows = pd.DataFrame(document["report"]["points"])

@@ -222,11 +222,20 @@ def test_a_stored_record_that_is_not_plain_json_is_refused(tmp_path: Path) -> No
     for name, content in (
         ("pickle", record({"type": "pickle", "picklelib": "cloudpickle"}, "gAWVAAAA")),
         ("hooked", record(hooked, "{}")),
-        ("raw", pickle.dumps({"a": 1})),
+        ("no-record", b'["a", 1]'),
     ):
         (tmp_path / name).write_bytes(content)
         with pytest.raises(caching.UnsafeCacheRecordError, match="not stored as plain JSON"):
             caching.check_stored_record(tmp_path / name)
+        assert (tmp_path / name).is_file()  # kept for the user to look at
+
+
+def test_a_torn_record_is_removed_as_if_nothing_were_stored(tmp_path: Path) -> None:
+    whole = json.dumps({"metadata": {"serializer": caching.RESULT_SERIALIZER.model_dump()}, "result": "{}"})
+    for name, content in (("torn", whole.encode()[: len(whole) // 2]), ("raw", pickle.dumps({"a": 1}))):
+        (tmp_path / name).write_bytes(content)
+        caching.check_stored_record(tmp_path / name)  # no error: nothing of it is read
+        assert not (tmp_path / name).exists()
 
 
 def storage_folder() -> Path:
@@ -305,3 +314,13 @@ def test_cached_results_are_json_and_a_planted_pickle_is_never_loaded(tmp_path: 
     ResultRecord.deserialize(forged)
     assert marker.exists()
     (storage_folder() / mine[0]).unlink()  # leave the session's storage all JSON
+
+    # a record torn by a writer killed mid-way is as good as none: computed afresh, stored whole
+    fourth = fit_transform_flow(dam, pairs, out, tables, TransformParams(), epoch="e1")
+    whole = (storage_folder() / mine[0]).read_bytes()
+    (storage_folder() / mine[0]).write_bytes(whole[: len(whole) // 3])
+    fifth = fit_transform_flow(dam, pairs, out, tables, TransformParams(), epoch="e1")
+    sixth = fit_transform_flow(dam, pairs, out, tables, TransformParams(), epoch="e1")
+    assert (fourth["cached"], fifth["cached"], sixth["cached"]) == (False, False, True)
+    assert fifth["document"] == sixth["document"] == first["document"]
+    assert json.loads((storage_folder() / mine[0]).read_bytes())["metadata"]["serializer"]
