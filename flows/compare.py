@@ -11,6 +11,7 @@ surface change between two epochs → ``OUT/compare.json``, figures, coloured PL
 
 from __future__ import annotations
 
+import time
 from pathlib import Path
 from typing import Any
 
@@ -109,6 +110,7 @@ def compare_flow(
         raise DamwatchError(
             "give either a cloud (--cloud) or an sfm run's folder (--sfm), not both or neither"
         )
+    t0 = time.perf_counter()
     p = params or Params()
     cp: CompareParams = p.compare.model_copy(update={"crop": crop})
     cfg = load_dam_config(dam_config) if dam_config is not None else None
@@ -153,7 +155,7 @@ def compare_flow(
         }
         doc |= {"cloud": str(s.cloud), "before": runs["before"], "after": runs["after"]}
         doc |= {k: runs["after"][k] for k in ("c2c", "signed", "m3c2", "icp") if k in runs["after"]}
-    doc |= p.provenance()
+    doc |= p.provenance() | {"seconds": round(time.perf_counter() - t0, 2)}
     write_json_atomic(doc, o.summary)
     producer = compare_producer(doc)
     dam = cfg.name if cfg is not None else "unnamed"
@@ -192,6 +194,7 @@ def change_flow(
     epochs
         The two epoch ids (default: each cloud's epoch folder's name); the rows go to the second.
     """
+    t0 = time.perf_counter()
     p = params or Params()
     cp: CompareParams = p.compare.model_copy(update={"crop": crop})
     cfg = load_dam_config(dam_config) if dam_config is not None else None
@@ -210,6 +213,7 @@ def change_flow(
         "regions": sorted(regions),
         **change,
         **p.provenance(),
+        "seconds": round(time.perf_counter() - t0, 2),
     }
     write_json_atomic(doc, o.summary)
     dam = cfg.name if cfg is not None else "unnamed"

@@ -170,6 +170,7 @@ def record_detections(
         "images": len(detections),
         "detections": len(rows),
         "skipped": skipped,
+        "seconds": round(seconds, 2),
         "seconds_per_image": seconds / max(searched, 1),
         "labels": str(outputs.labels),
         "detect_predict": predict.model_dump(mode="json"),

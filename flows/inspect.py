@@ -150,6 +150,7 @@ def inspect_flow(
             "images": sfm.get("images"),
             "skipped": sfm.get("skipped", []),
             "cached": sfm.get("sfm_cached"),
+            "seconds": round(time.perf_counter() - t0, 1),
         }
     }
     surface = flight.scan_if_any() or (run.sfm.cloud if run.sfm.cloud.is_file() else None)

@@ -22,6 +22,7 @@ hotspots over every flight of the dam in the tables) → the files of
 from __future__ import annotations
 
 import json
+import time
 from pathlib import Path
 from typing import Any
 
@@ -100,6 +101,7 @@ def localise_flow(
         Where the localise task keeps its files by content (``out/.cache`` by default); a
         cache hit reads the files of the run that made them, wherever they are.
     """
+    t0 = time.perf_counter()
     p = params or Params()
     cfg = load_dam_config(dam_config)
     flight = EpochData(epoch)
@@ -170,6 +172,7 @@ def localise_flow(
             save_table_task(
                 fenced[name], tables, name, dam=cfg.name, epoch=epoch_id, crs=crs, producer=producer
             )
+    summary["seconds"] = round(time.perf_counter() - t0, 2)
     write_json_atomic(summary, outputs.summary)
     return summary | {"out": out}
 

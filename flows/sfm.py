@@ -8,6 +8,7 @@ transform (both fits, cached) → the files of :class:`damwatch.dataset.SfmOutpu
 from __future__ import annotations
 
 import shutil
+import time
 from pathlib import Path
 from typing import Any
 
@@ -71,6 +72,7 @@ def sfm_flow(
     dict
         Paths written, counts, and whether each step came from the cache.
     """
+    t0 = time.perf_counter()
     p = params or Params()
     cfg = load_dam_config(dam_config)
     flight = EpochData(epoch)
@@ -128,6 +130,7 @@ def sfm_flow(
     }
     if geo.registration is None:
         doc["note"] = "no GCPs: the reconstruction is aligned to the GNSS positions only; no transform fitted"
+        doc["seconds"] = round(time.perf_counter() - t0, 2)
         write_json_atomic(doc, o.registration)
         return result
 
@@ -152,5 +155,6 @@ def sfm_flow(
             result["transform_gcp"] = o.transform_gcp
         except DamwatchError as exc:  # the GCP-only fit is a baseline: say why it is missing
             doc["gcp_fit_problem"] = str(exc)
+    doc["seconds"] = round(time.perf_counter() - t0, 2)
     write_json_atomic(doc, o.registration)
     return result

@@ -15,6 +15,7 @@ seepage-trend: every epoch's ``seepage`` table → :mod:`damwatch.trend` → the
 
 from __future__ import annotations
 
+import time
 from pathlib import Path
 from typing import Any
 
@@ -106,6 +107,7 @@ def thermal_detect_flow(
     ConfigError
         Without thermal images or a surface model.
     """
+    t0 = time.perf_counter()
     p = params or Params()
     cfg = load_dam_config(dam_config)
     flight = EpochData(epoch)
@@ -164,6 +166,7 @@ def thermal_detect_flow(
         "unreadable": details["unreadable"],
         "unposed": details["unposed"],
         "cached": cached,
+        "seconds": round(time.perf_counter() - t0, 2),
     } | p.provenance()
     write_json(summary, outputs.summary)
     return summary | {"out": out}
@@ -194,6 +197,7 @@ def seepage_trend(dam_config: Path, tables: Path, out: Path, params: Params | No
     from damwatch.trend.plots import plot_trend
     from damwatch.trend.series import trend_of
 
+    t0 = time.perf_counter()
     p = params or Params()
     cfg = load_dam_config(dam_config)
     rows = store.read(tables, "seepage", dam=cfg.name, newest_only=True)
@@ -209,5 +213,6 @@ def seepage_trend(dam_config: Path, tables: Path, out: Path, params: Params | No
     trend.anomalies.to_csv(outputs.anomalies_csv, index=False)
     figures = plot_trend(trend, cfg, outputs)
     summary = {"damwatch_trend": 1, "dam": cfg.name} | trend.summary | {"figures": [str(f) for f in figures]}
+    summary["seconds"] = round(time.perf_counter() - t0, 2)
     write_json(summary | p.provenance(), outputs.summary)
     return summary | {"out": out}

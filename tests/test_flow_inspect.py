@@ -76,6 +76,12 @@ def test_every_stage_runs_and_the_tables_hold_the_flight(tiny_twin: Path, inspec
     located = json.loads(run.localise.summary.read_text())
     assert located["labels"] == str(run.detect.labels)  # what the detector found, placed
     assert stages["thermal"]["anomalies"] >= 1
+    # each stage's own JSON: its counts and its wall time
+    for doc in (run.sfm.registration, run.detect.summary, run.localise.summary, run.thermal.summary):
+        assert json.loads(doc.read_text())["seconds"] > 0, doc
+    for doc in (run.compare.summary, dam.trend.summary):
+        assert json.loads(doc.read_text())["seconds"] > 0, doc
+    assert all(s["seconds"] > 0 for s in stages.values()), stages
     # the registered cloud sits on the scan, and no worse than the GNSS-only one
     assert abs(stages["compare"]["after_median_m"]) < 0.05
     assert stages["compare"]["after_rms_m"] <= stages["compare"]["before_rms_m"] + 0.01
