@@ -1029,10 +1029,17 @@ def run_inspection(
         bool, typer.Option("--no-gcps", help="Leave the GCPs out: place with the dam's current transform.")
     ] = False,
     dask: DaskOpt = None,
+    force: Annotated[
+        bool, typer.Option("--force", help="Run every stage even when the inspection is up to date.")
+    ] = False,
     params_file: ParamsOpt = None,
     verbose: VerboseOpt = False,
 ) -> None:
-    """Inspect a dam's flight end to end now: SfM, transform, people and fence, seepage, scan."""
+    """Inspect a dam's flight end to end now: SfM, transform, people and fence, seepage, scan.
+
+    An epoch inspected before with the same flight, dam file, params, detector and code is
+    not run again (its summary is shown); --force runs it.
+    """
     from damwatch.damconfig import load_dam_config
     from damwatch.dataset import InspectionOutputs
     from flows.inspect import inspect_flow, pending_epochs
@@ -1048,10 +1055,15 @@ def run_inspection(
     partial = []
     with _long_run(outputs.log, verbose):
         summaries = [
-            inspect_flow(dam_file, e, results, params, use_gcps=not no_gcps, dask=dask) for e in epochs
+            inspect_flow(dam_file, e, results, params, use_gcps=not no_gcps, dask=dask, force=force)
+            for e in epochs
         ]
     for s in summaries:
-        took = f"{s['status']} in {s['seconds']:.0f} s"
+        took = (
+            f"{s['status']}, up to date (nothing changed since its inspection; --force runs it again)"
+            if s.get("up_to_date")
+            else f"{s['status']} in {s['seconds']:.0f} s"
+        )
         typer.echo(f"{cfg.name} {s['epoch']}: {took}; transform: {s['transform_source']}")
         for name, stage in s["stages"].items():
             figures = {k: v for k, v in stage.items() if k not in ("status", "note", "error", "seconds")}

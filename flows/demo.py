@@ -219,8 +219,13 @@ def _inspection_line(inspection: dict[str, Any], dam: InspectionOutputs) -> str:
     """One flight's inspection in a line: status, time, people, alerts, seepage, report page."""
     stages = inspection["stages"]
     loc, thermal = stages["localise"], stages["thermal"]
+    took = (
+        "up to date (nothing changed since its inspection)"
+        if inspection.get("up_to_date")
+        else f"{inspection['status']} in {inspection['seconds']:.0f} s"
+    )
     return (
-        f"  {inspection['epoch']}: {inspection['status']} in {inspection['seconds']:.0f} s — "
+        f"  {inspection['epoch']}: {took} — "
         f"{stages.get('detect', {}).get('detections', 0)} people detected, "
         f"{loc.get('targets', 0)} targets, {loc.get('alerts', 0)} alerts, "
         f"{thermal.get('by_status', {}).get('alarm', 0)} seepage alarms → {dam.report(inspection['epoch'])}"

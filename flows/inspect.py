@@ -14,6 +14,8 @@ in one place, each epoch's stages below ``RESULTS/<dam>/<epoch>/``.
 
 from __future__ import annotations
 
+import hashlib
+import json
 import shutil
 import time
 from collections.abc import Callable
@@ -40,8 +42,10 @@ __all__ = [
     "dam_deployments",
     "dam_flights",
     "inspect_flow",
+    "inspection_key",
     "pending_epochs",
     "scheduled_inspection",
+    "up_to_date",
 ]
 
 
@@ -96,8 +100,16 @@ def inspect_flow(
     params: Params | None = None,
     use_gcps: bool = True,
     dask: str | None = None,
+    force: bool = False,
 ) -> dict[str, Any]:
     """Inspect one flight of one dam: every stage, the tables, ``inspection.json``.
+
+    An epoch whose complete inspection is on record with the same inputs (the flight's
+    files, the dam file and its GCP file, the params, the detector's weights, the code of
+    the inspection and everything it imports, the results folder) and whose outputs are
+    all still there is not run again: its recorded summary is returned, marked
+    ``up_to_date`` (:func:`inspection_key`). Any change, or ``force``, runs the stages,
+    each of which still takes what it can from the task cache.
 
     Parameters
     ----------
@@ -114,6 +126,8 @@ def inspect_flow(
     dask
         Where the per-image detection tasks run: a Dask scheduler's address, ``local``
         (a two-worker cluster here) or ``None`` (threads here).
+    force
+        Run the stages even when the recorded inspection is up to date.
 
     Returns
     -------
@@ -138,6 +152,10 @@ def inspect_flow(
     if not use_gcps and not dam.current_transform.is_file():
         raise _no_transform(dam, epoch)  # before minutes of SfM, not after
     t0 = time.perf_counter()
+    key = inspection_key(cfg, flight.path, p, use_gcps, Path(results))
+    recorded = None if force else up_to_date(dam, epoch, key)
+    if recorded is not None:
+        return recorded | {"up_to_date": True, "seconds": round(time.perf_counter() - t0, 2)}
 
     sfm = sfm_flow(
         flight.path, dam_config, run.sfm.path, p, tables=dam.tables, cache_root=run.cache, use_gcps=use_gcps
@@ -229,6 +247,7 @@ def inspect_flow(
         "transform_source": transform_source,
         "tables": str(dam.tables),
         "stages": stages,
+        "inputs": key,
     } | p.provenance()
     _status(summary, t0)
     _stage(stages, "report", lambda: {"page": write_report(flight, run, dam, cfg, summary)})
@@ -236,6 +255,91 @@ def inspect_flow(
         stages["report"]["page"] = str(dam.report(epoch))
     _status(summary, t0)
     write_json_atomic(summary, run.summary)  # last: its presence marks the epoch inspected
+    return summary
+
+
+#: The tables each stage writes rows to (what an up-to-date inspection must still have).
+STAGE_TABLES = {
+    "detect": "detections",
+    "localise": "targets",
+    "thermal": "seepage",
+    "compare": "surface_compare",
+}
+
+
+def inspection_key(
+    cfg: DamConfig, flight: Path, params: Params, use_gcps: bool, results: Path
+) -> dict[str, str]:
+    """What an inspection's result depends on, hashed: its record in ``inspection.json``.
+
+    Returns
+    -------
+    dict
+        ``key``: SHA-256 over the flight folder's files (names and bytes), the dam file's
+        validated values and its GCP file's bytes, every params value, the detector
+        weights' bytes, the source of :mod:`flows.inspect` and every damwatch, tasks and
+        flows module it imports, ``use_gcps`` and the results folder; ``current_transform``:
+        the hash of the dam's current transform as it is now (it matters when the flight is
+        placed with it: no GCPs).
+    """
+    from damwatch.detect.weights import resolve_weights
+    from tasks.caching import code_hash, file_hash, value_hash
+
+    try:
+        weights = value_hash(resolve_weights(params.detect.predict.weights))
+    except DamwatchError as exc:  # the detect stage will say so; the key still differs
+        weights = str(exc)
+    gcps = value_hash(cfg.gcp_file) if cfg.gcp_file is not None else "no GCP file"
+    h = hashlib.sha256()
+    for part in (
+        file_hash(flight),
+        cfg.model_dump_json(),
+        gcps,
+        params.model_dump_json(),
+        weights,
+        code_hash("flows.inspect", packages=("damwatch", "tasks", "flows")),
+        json.dumps([use_gcps, str(results.resolve())]),
+    ):
+        h.update(hashlib.sha256(part.encode()).digest())
+    current = InspectionOutputs(results, cfg.name).current_transform
+    return {"key": h.hexdigest(), "current_transform": file_hash(current)}
+
+
+def up_to_date(dam: InspectionOutputs, epoch: str, key: dict[str, str]) -> dict[str, Any] | None:
+    """The recorded inspection of ``epoch`` when nothing it depends on has changed, else ``None``.
+
+    Up to date: ``inspection.json`` is there, complete, with the same ``key``; when the
+    flight was placed with the dam's current transform, that transform is unchanged; and
+    the outputs are all still there — the report page, each stage's JSON and each stage's
+    rows of this epoch in the tables.
+    """
+    run = dam.epoch(epoch)
+    try:
+        summary: dict[str, Any] = json.loads(run.summary.read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return None
+    inputs = summary.get("inputs") or {}
+    if summary.get("status") != "complete" or inputs.get("key") != key["key"]:
+        return None
+    placed_with_current = summary.get("transform_source", "").startswith("the dam's current transform")
+    if placed_with_current and inputs.get("current_transform") != key["current_transform"]:
+        return None
+    stages = summary.get("stages", {})
+    files = {
+        "sfm": run.sfm.registration,
+        "detect": run.detect.summary,
+        "localise": run.localise.summary,
+        "thermal": run.thermal.summary,
+        "compare": run.compare.summary,
+        "report": dam.report(epoch),
+    }
+    for name, path in files.items():
+        if stages.get(name, {}).get("status") == "done" and not path.is_file():
+            return None
+    for name, table in STAGE_TABLES.items():
+        done = stages.get(name, {}).get("status") == "done"
+        if done and not store.part_files(dam.tables, table, dam=dam.dam, epoch=epoch):
+            return None
     return summary
 
 

@@ -144,8 +144,10 @@ def imported_modules(path: Path, name: str) -> set[str]:
     return found
 
 
-def import_closure(module: str, root: Path = SOURCE_ROOT) -> dict[str, Path]:
-    """The modules of :data:`OWN_PACKAGES` that importing ``module`` may load, with their files.
+def import_closure(
+    module: str, root: Path = SOURCE_ROOT, packages: tuple[str, ...] = OWN_PACKAGES
+) -> dict[str, Path]:
+    """The modules of ``packages`` that importing ``module`` may load, with their files.
 
     A static walk (no module is imported): ``module``'s ``import`` statements, theirs, and
     so on; importing ``a.b.c`` runs ``a/__init__.py`` and ``a/b/__init__.py`` too, so every
@@ -170,7 +172,7 @@ def import_closure(module: str, root: Path = SOURCE_ROOT) -> dict[str, Path]:
     while todo:
         name = todo.pop()
         parts = name.split(".")
-        if name in seen or parts[0] not in OWN_PACKAGES or name in HASHED_AS_VALUES:
+        if name in seen or parts[0] not in packages or name in HASHED_AS_VALUES:
             continue
         path = _module_file(name, root)
         if path is None:
@@ -181,10 +183,10 @@ def import_closure(module: str, root: Path = SOURCE_ROOT) -> dict[str, Path]:
     return dict(sorted(seen.items()))
 
 
-def closure_hash(module: str, root: Path = SOURCE_ROOT) -> str:
+def closure_hash(module: str, root: Path = SOURCE_ROOT, packages: tuple[str, ...] = OWN_PACKAGES) -> str:
     """SHA-256 over the source of :func:`import_closure` (module names and bytes)."""
     h = hashlib.sha256()
-    for name, path in import_closure(module, root).items():
+    for name, path in import_closure(module, root, packages).items():
         h.update(name.encode() + b"\0")
         h.update(hashlib.sha256(path.read_bytes()).digest())
     return h.hexdigest()
@@ -194,7 +196,7 @@ _CLOSURE_LOCK = threading.Lock()
 
 
 @cache
-def code_hash(module: str) -> str:
+def code_hash(module: str, packages: tuple[str, ...] = OWN_PACKAGES) -> str:
     """:func:`closure_hash` of an installed module, computed once per process.
 
     Raises
@@ -205,7 +207,7 @@ def code_hash(module: str) -> str:
     if _module_file(module, SOURCE_ROOT) is None:
         raise DamwatchError(f"{module}: no source under {SOURCE_ROOT}; its cache key cannot hash its code")
     with _CLOSURE_LOCK:  # tasks mapped over threads key at once; Python 3.11's ast is not thread-safe
-        return closure_hash(module)
+        return closure_hash(module, packages=packages)
 
 
 def value_hash(value: Any) -> str:

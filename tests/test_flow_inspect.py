@@ -106,6 +106,61 @@ def test_every_stage_runs_and_the_tables_hold_the_flight(tiny_twin: Path, inspec
     assert pending_epochs(DamData(tiny_twin).dam_config, results) == []
 
 
+def test_an_inspection_on_record_is_not_run_again_until_something_changes(
+    tiny_twin: Path,
+    inspected: tuple,  # type: ignore[type-arg]
+) -> None:
+    from damwatch.params import FenceParams
+    from flows.inspect import inspect_flow
+
+    results, first = inspected
+    dam = InspectionOutputs(results, load_dam_config(DamData(tiny_twin).dam_config).name)
+    again = inspect_flow(DamData(tiny_twin).dam_config, EPOCH, results)
+    assert again["up_to_date"] is True and again["stages"] == first["stages"]
+    assert again["seconds"] < 5 and json.loads(dam.epoch(EPOCH).summary.read_text()) == first
+
+    dam.report(EPOCH).unlink()  # an output gone: the stages run (from the task cache) and remake it
+    remade = inspect_flow(DamData(tiny_twin).dam_config, EPOCH, results)
+    assert "up_to_date" not in remade and remade["stages"]["sfm"]["cached"] is True
+    assert dam.report(EPOCH).is_file() and remade["inputs"]["key"] == first["inputs"]["key"]
+    assert inspect_flow(DamData(tiny_twin).dam_config, EPOCH, results)["up_to_date"] is True
+
+    changed = Params(fence=FenceParams(dwell_radius_m=3.0))  # a param: run again
+    rerun = inspect_flow(DamData(tiny_twin).dam_config, EPOCH, results, changed)
+    assert "up_to_date" not in rerun and rerun["inputs"]["key"] != first["inputs"]["key"]
+    forced = inspect_flow(DamData(tiny_twin).dam_config, EPOCH, results, changed, force=True)
+    assert (
+        "up_to_date" not in forced
+        and forced["stages"]["localise"]["targets"] == rerun["stages"]["localise"]["targets"]
+    )
+
+
+def test_the_inspection_key_follows_what_the_inspection_depends_on(tiny_twin: Path, tmp_path: Path) -> None:
+    from flows.inspect import inspection_key
+
+    twin = tmp_path / "D"
+    shutil.copytree(tiny_twin, twin, copy_function=shutil.copyfile)
+    data = DamData(twin)
+    cfg = load_dam_config(data.dam_config)
+    flight, results = data.epoch(EPOCH).path, tmp_path / "results"
+
+    def key(**change: object) -> str:
+        args: dict[str, object] = {"params": Params(), "use_gcps": True, "results": results} | change
+        return inspection_key(load_dam_config(data.dam_config), flight, **args)["key"]  # type: ignore[arg-type]
+
+    base = key()
+    assert key() == base and inspection_key(cfg, flight, Params(), True, results)["key"] == base
+    assert key(use_gcps=False) != base and key(results=tmp_path / "elsewhere") != base
+    assert key(params=Params(fence={"dwell_radius_m": 3.0})) != base  # type: ignore[arg-type]
+    image = sorted(data.epoch(EPOCH).images().glob("*.JPG"))[0]
+    image.write_bytes(image.read_bytes() + b"\0")  # one byte of one image
+    assert key() != base
+    after_image = key()
+    assert cfg.gcp_file is not None
+    cfg.gcp_file.write_text(cfg.gcp_file.read_text() + "\n")  # the GCP file the dam file names
+    assert key() != after_image
+
+
 def test_a_flight_without_gcps_is_placed_with_the_current_transform(
     tiny_twin: Path, inspected: tuple
 ) -> None:  # type: ignore[type-arg]
