@@ -17,10 +17,13 @@ and the orchestration overhead of an inspection whose every stage is cached.
    * *hot*: the query again on an open connection.
 
 2. **Orchestration.** The tiny twin inspected once by ``inspect_flow`` inside one Prefect
-   server, then again: every task a cache hit, so its wall time is the Prefect flow and
-   task machinery around the cached stages plus what the inspection always redoes (the
-   cache keys hash the flight's files; the trend and the report are written afresh).
-   The task runs' own times come from the Prefect API.
+   server, then again three times as a scheduled or repeated run meets it: the
+   inspection is on record and up to date (one flow run that hashes the flight, the dam
+   file, params, weights and code and checks the outputs are there); and three times with
+   ``force=True``: every task a cache hit, so its wall time is the Prefect flow and task
+   machinery around the cached stages plus what the inspection always redoes (the cache
+   keys hash the flight's files; the trend and the report are written afresh). The task
+   runs' own times come from the Prefect API.
 
     python benchmarks/fleet.py --root /tmp/fleet --out benchmarks/results/fleet.json
     python benchmarks/fleet.py --dams 20 --epochs 4 --no-flow   # a quick look
@@ -459,11 +462,18 @@ def bench_flow(work: Path) -> dict[str, Any]:
         t0 = time.perf_counter()
         first = inspect_flow(data.dam_config, epoch, results, params)
         t1 = time.perf_counter()
+        current = []
+        for _ in range(3):
+            since = datetime.now(UTC)
+            t = time.perf_counter()
+            recorded = inspect_flow(data.dam_config, epoch, results, params)
+            current.append(time.perf_counter() - t)
+        current_flows, current_tasks = asyncio.run(_runs_since(since))
         runs = []
         for _ in range(3):
             since = datetime.now(UTC)
             t = time.perf_counter()
-            again = inspect_flow(data.dam_config, epoch, results, params)
+            again = inspect_flow(data.dam_config, epoch, results, params, force=True)
             runs.append(time.perf_counter() - t)
         flows, tasks = asyncio.run(_runs_since(since))
         machinery = _machinery()
@@ -483,6 +493,12 @@ def bench_flow(work: Path) -> dict[str, Any]:
         "detector": "stand-in (untrained; the shipped model is missing)" if stand_in else "shipped",
         "first_run_s": round(t1 - t0, 1),
         "first_status": first["status"],
+        "up_to_date_runs_s": [round(r, 3) for r in current],
+        "up_to_date_run": {
+            "up_to_date": bool(recorded.get("up_to_date")),
+            "flow_runs": len(current_flows),
+            "task_runs": len(current_tasks),
+        },
         "cached_runs_s": [round(r, 2) for r in runs],
         "last_run": {
             "wall_s": round(wall, 2),
@@ -498,7 +514,8 @@ def bench_flow(work: Path) -> dict[str, Any]:
             "prefect_cost_estimate_s": round(per_task * (len(tasks) + len(flows)), 2),
         },
         "prefect_machinery": machinery,
-        "target_met": wall <= 1.0,
+        "target_met": current[-1] <= 1.0,
+        "target_met_forced": wall <= 1.0,
     }
 
 
