@@ -3,9 +3,10 @@
 from __future__ import annotations
 
 import os
+import shutil
 import stat
 import tempfile
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
 
 import pytest
@@ -35,7 +36,25 @@ def projection():  # type: ignore[no-untyped-def]
     return Projection.from_spec("EPSG:4544")
 
 
-def _write_shared_twin(out: Path, *, exact: bool) -> Path:
+def _once_per_session(factory: pytest.TempPathFactory, name: str, make: Callable[[Path], None]) -> Path:
+    """``make(FOLDER)`` once per test session, also when pytest-xdist's workers all ask for it
+    (the first one makes it under a file lock, the others wait and share it); ``FOLDER``."""
+    if os.environ.get("PYTEST_XDIST_WORKER") is None:
+        out = factory.mktemp(name) / "D"
+        make(out)
+        return out
+    from filelock import FileLock
+
+    root = factory.getbasetemp().parent / name  # the session's folder, above each worker's own
+    with FileLock(str(root) + ".lock"):
+        if not (root / ".done").is_file():
+            shutil.rmtree(root, ignore_errors=True)
+            make(root / "D")
+            (root / ".done").touch()
+    return root / "D"
+
+
+def _write_shared_twin(out: Path, *, exact: bool) -> None:
     """Write the tiny twin of seed 1 (one epoch) and make its files read-only."""
     from damwatch.params import SensorParams, SynthParams
     from damwatch.synth.twin import write_twin
@@ -43,7 +62,6 @@ def _write_shared_twin(out: Path, *, exact: bool) -> Path:
     sensors = SensorParams().exact() if exact else SensorParams()
     write_twin(out, SynthParams(seed=1, sensors=sensors))
     _read_only(out)
-    return out
 
 
 def _read_only(folder: Path) -> None:
@@ -60,13 +78,13 @@ def tiny_twin(tmp_path_factory: pytest.TempPathFactory) -> Path:
     Written once per session (about 25 s) and shared by every module. Its files are
     read-only: a test that changes the twin copies it first (``shutil.copytree``).
     """
-    return _write_shared_twin(tmp_path_factory.mktemp("tiny-twin") / "D", exact=False)
+    return _once_per_session(tmp_path_factory, "tiny-twin", lambda out: _write_shared_twin(out, exact=False))
 
 
 @pytest.fixture(scope="session")
 def exact_twin(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """The same tiny twin without sensor noise (exact metadata, GCP and laser values); read-only."""
-    return _write_shared_twin(tmp_path_factory.mktemp("exact-twin") / "D", exact=True)
+    return _once_per_session(tmp_path_factory, "exact-twin", lambda out: _write_shared_twin(out, exact=True))
 
 
 @pytest.fixture(scope="session")
@@ -75,10 +93,11 @@ def three_flight_twin(tmp_path_factory: pytest.TempPathFactory) -> Path:
     from damwatch.params import SynthParams
     from damwatch.synth.twin import write_twin
 
-    out = tmp_path_factory.mktemp("three-flight-twin") / "D"
-    write_twin(out, SynthParams(seed=2, epochs=3))
-    _read_only(out)
-    return out
+    def make(out: Path) -> None:
+        write_twin(out, SynthParams(seed=2, epochs=3))
+        _read_only(out)
+
+    return _once_per_session(tmp_path_factory, "three-flight-twin", make)
 
 
 SLOW_FIXTURES = {

@@ -269,18 +269,24 @@ def test_a_served_deployment_runs_on_a_real_prefect_server(
     """``prefect server start`` on 127.0.0.1 with a new home; ``damwatch serve`` on it; a run of
     the dam's deployment triggered through the server's API completes and writes the tables.
 
-    A new results folder, where the flight is still to be inspected: the reconstruction is
-    made again (its key holds the results folder's cache, where it writes), while the
-    serving process shares the session's result storage, so the per-image detections the
-    module's inspection made are cache hits.
+    The module's results folder with the flight's inspection record and every table taken
+    away, so that the flight is to be inspected again and the tables must be written anew;
+    the serving process shares the session's result storage, so the stages the module's
+    inspection computed are cache hits (the reconstruction's among them).
     """
     from prefect.settings import PREFECT_LOCAL_STORAGE_PATH
+
+    from flows.inspect import pending_epochs
 
     name = load_dam_config(DamData(tiny_twin).dam_config).name
     dams = tmp_path / "dams"
     dams.mkdir()
     (dams / "dam.yaml").symlink_to(DamData(tiny_twin).dam_config)  # its GCP and zone files beside it
-    results = tmp_path / "results"
+    results = inspected[0]
+    dam = InspectionOutputs(results, name)
+    dam.epoch(EPOCH).summary.unlink()
+    shutil.rmtree(dam.tables)
+    assert pending_epochs(DamData(tiny_twin).dam_config, results) == [EPOCH]
     api = f"http://127.0.0.1:{_free_port()}/api"
     home = tmp_path / "server-home"  # no database yet: the server migrates a new one
     env = os.environ | {
@@ -330,12 +336,12 @@ def test_a_served_deployment_runs_on_a_real_prefect_server(
                     p.kill()
         for f in logs.values():
             f.close()
-    dam = InspectionOutputs(results, name)
     assert dam.inspected() == [EPOCH]
     summary = json.loads(dam.epoch(EPOCH).summary.read_text())
     assert summary["status"] == "complete" and summary["failed"] == []
     sfm = summary["stages"]["sfm"]
-    assert sfm["registered"] >= 0.9 * sfm["images"] and summary["stages"]["localise"]["targets"] > 0
+    assert sfm["cached"] is True and sfm["registered"] >= 0.9 * sfm["images"]
+    assert summary["stages"]["localise"]["targets"] > 0
     detect_cached = inspected[1]["stages"]["detect"]
     assert (
         summary["stages"]["detect"]["detections"] == detect_cached["detections"]
