@@ -321,7 +321,7 @@ def up_to_date(dam: InspectionOutputs, epoch: str, key: dict[str, str]) -> dict[
     inputs = summary.get("inputs") or {}
     if summary.get("status") != "complete" or inputs.get("key") != key["key"]:
         return None
-    placed_with_current = summary.get("transform_source", "").startswith("the dam's current transform")
+    placed_with_current = summary.get("transform") == str(dam.current_transform)
     if placed_with_current and inputs.get("current_transform") != key["current_transform"]:
         return None
     stages = summary.get("stages", {})
