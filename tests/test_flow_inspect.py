@@ -174,6 +174,12 @@ def test_a_flight_without_gcps_is_placed_with_the_current_transform(
     assert again["transform"] == str(InspectionOutputs(results, name).current_transform)
     # the same transform, so the same people
     assert again["stages"]["localise"]["targets"] == first["stages"]["localise"]["targets"]
+    # placed with the current transform: up to date only while that transform is unchanged
+    config = DamData(tiny_twin).dam_config
+    assert inspect_flow(config, EPOCH, results, use_gcps=False)["up_to_date"] is True
+    current = InspectionOutputs(results, name).current_transform
+    current.write_text(current.read_text() + "\n")
+    assert "up_to_date" not in inspect_flow(config, EPOCH, results, use_gcps=False)
 
 
 def test_without_gcps_or_a_current_transform_the_flight_is_refused(tiny_twin: Path, tmp_path: Path) -> None:
@@ -316,9 +322,15 @@ def test_a_served_deployment_runs_on_a_real_prefect_server(
             lambda: (r := httpx.get(url, timeout=5)).is_success and r.json(), "the deployment", 120, served
         )
         assert isinstance(deployment, dict) and deployment["parameters"]["results"] == str(results.resolve())
-        run = httpx.post(f"{api}/deployments/{deployment['id']}/create_flow_run", json={}, timeout=10)
-        run.raise_for_status()
-        run_url = f"{api}/flow_runs/{run.json()['id']}"
+        create = f"{api}/deployments/{deployment['id']}/create_flow_run"
+        run = _wait_for(  # a server still busy with its start answers 503 for a while
+            lambda: (r := httpx.post(create, json={}, timeout=10)).is_success and r.json(),
+            "the run",
+            120,
+            served,
+        )
+        assert isinstance(run, dict)
+        run_url = f"{api}/flow_runs/{run['id']}"
 
         def finished() -> dict | None:  # type: ignore[type-arg]
             state = httpx.get(run_url, timeout=5).json()["state"]
