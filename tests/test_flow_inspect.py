@@ -293,7 +293,8 @@ def test_a_served_deployment_runs_on_a_real_prefect_server(
     dam.epoch(EPOCH).summary.unlink()
     shutil.rmtree(dam.tables)
     assert pending_epochs(DamData(tiny_twin).dam_config, results) == [EPOCH]
-    api = f"http://127.0.0.1:{_free_port()}/api"
+    port = str(_free_port())
+    api = f"http://127.0.0.1:{port}/api"
     home = tmp_path / "server-home"  # no database yet: the server migrates a new one
     env = os.environ | {
         "PREFECT_HOME": str(home),
@@ -303,7 +304,6 @@ def test_a_served_deployment_runs_on_a_real_prefect_server(
     }
     env.pop("PREFECT_API_DATABASE_CONNECTION_URL", None)
     env.pop("PREFECT_SERVER_DATABASE_CONNECTION_URL", None)
-    port = api.split(":")[2].split("/", maxsplit=1)[0]
     logs = {n: (tmp_path / f"{n}.log").open("w") for n in ("server", "serve")}
     prefect = str(Path(sys.executable).parent / "prefect")
     server = subprocess.Popen(
@@ -354,9 +354,7 @@ def test_a_served_deployment_runs_on_a_real_prefect_server(
     sfm = summary["stages"]["sfm"]
     assert sfm["cached"] is True and sfm["registered"] >= 0.9 * sfm["images"]
     assert summary["stages"]["localise"]["targets"] > 0
-    detect_cached = inspected[1]["stages"]["detect"]
-    assert (
-        summary["stages"]["detect"]["detections"] == detect_cached["detections"]
-    )  # the same model, the same images
+    first_detect = inspected[1]["stages"]["detect"]  # the same model, the same images
+    assert summary["stages"]["detect"]["detections"] == first_detect["detections"]
     for table in ("targets", "alerts", "detections", "seepage", "surface_compare"):
         assert not store.read(dam.tables, table, dam=name).empty, table
