@@ -120,6 +120,17 @@ class EpochData:
         stem = Path(image).stem
         return stem[:-2] if stem.upper().endswith("_T") and len(stem) > 2 else stem
 
+    @staticmethod
+    def wide_capture(image: str | Path) -> str:
+        """The capture a wide image belongs to (``DJI_0001_W.JPG`` → ``DJI_0001``; a name
+        without ``_W`` is its own), as :meth:`thermal_capture` names a thermal image's.
+
+        >>> EpochData.wide_capture("rgb/DJI_0001_W.JPG"), EpochData.wide_capture("X.JPG")
+        ('DJI_0001', 'X')
+        """
+        stem = Path(image).stem
+        return stem[:-2] if stem.upper().endswith("_W") and len(stem) > 2 else stem
+
     def label_file(self, image: str) -> Path:
         """The YOLO label file of an RGB image (``DJI_0001_W.JPG`` → ``labels/DJI_0001_W.txt``)."""
         return self.labels / f"{Path(image).stem}.txt"
@@ -234,8 +245,6 @@ class LocaliseOutputs:
     """The detector's run (:class:`DetectOutputs`), when it ran."""
     tables = At("tables")
     """The default parquet tables root."""
-    cache = At(".cache")
-    """The default folder of the localise task's files kept by content."""
     log = At(LOG_NAME)
 
     def table(self, name: str, suffix: str) -> Path:
@@ -285,8 +294,6 @@ class ThermalOutputs:
     """Counts, per-image timings and what could not be read or posed."""
     tables = At("tables")
     """The default parquet tables root."""
-    cache = At(".cache")
-    """The default folder of the thermal task's files kept by content."""
     log = At(LOG_NAME)
 
 

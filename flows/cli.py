@@ -51,8 +51,8 @@ DaskOpt = Annotated[
     str | None,
     typer.Option(
         "--dask",
-        help="Run the per-image detection tasks on Dask: a scheduler address (tcp://host:8786) "
-        "or 'local' (a two-worker cluster here).",
+        help="Run the per-image tasks (detect, localise, thermal) on Dask: a scheduler address "
+        "(tcp://host:8786) or 'local' (a two-worker cluster here).",
     ),
 ]
 VerboseOpt = Annotated[
@@ -657,6 +657,7 @@ def thermal_detect(
     surface: SurfaceOpt = None,
     tables: TablesOpt = None,
     params_file: ParamsOpt = None,
+    dask: DaskOpt = None,
     verbose: VerboseOpt = False,
 ) -> None:
     """Find a flight's cold areas by the stated criterion; place and fuse them on the dam."""
@@ -678,7 +679,9 @@ def thermal_detect(
     params = _params(params_file)
     log = ThermalOutputs(out).log
     with _long_run(log, verbose):
-        res = thermal_detect_flow(epoch, dam, transform, out, params, surface=surface, tables=tables)
+        res = thermal_detect_flow(
+            epoch, dam, transform, out, params, surface=surface, tables=tables, dask=dask
+        )
     for name, reason in {**res["unreadable"], **res["unposed"]}.items():
         typer.echo(f"skipped: {name}: {reason}", err=True)
     by = ", ".join(f"{n} {s}" for s, n in sorted(res["by_status"].items()))

@@ -45,17 +45,16 @@ from damwatch.detect.weights import (
 )
 from damwatch.errors import InputFileError
 from damwatch.params import Params, PredictParams
-from flows.runners import task_runner
+from flows.runners import Gathered, gather, task_runner
 from tasks.detect import detect_task, train_task
 
 __all__ = ["ablation_flow", "detect_flow", "kfold_flow", "record_detections", "train_flow"]
 
 
 @flow(name="detect-images", persist_result=False)
-def _detect_images(images: list[Path], weights: Path, params: PredictParams) -> list[dict[str, Any]]:
+def _detect_images(images: list[Path], weights: Path, params: PredictParams) -> Gathered:
     """One ``detect`` task per image, run by the flow's task runner (threads, or Dask)."""
-    futures = detect_task.map(images, unmapped(weights), unmapped(params))
-    return [f.result() for f in futures]
+    return gather(detect_task.map(images, unmapped(weights), unmapped(params)), "detect")
 
 
 @flow(name="detect", persist_result=False)
@@ -88,7 +87,8 @@ def detect_flow(
     -------
     dict
         ``labels`` (the YOLO files with scores, for ``localise``), ``detections`` (count),
-        ``images``, ``skipped`` (image → reason), ``model``, ``seconds_per_image``.
+        ``images``, ``skipped`` (image → reason), ``model``, ``seconds_per_image``,
+        ``cached`` (how many images' results came from the task cache).
     """
     p = params or Params()
     outputs = DetectOutputs(out)
@@ -103,10 +103,13 @@ def detect_flow(
     t0 = time.perf_counter()
     threads = torch.get_num_threads()
     try:
-        found = _detect_images.with_options(task_runner=task_runner(dask))(files, path, p.detect.predict)
+        gathered = _detect_images.with_options(task_runner=task_runner(dask))(
+            files, path, p.detect.predict
+        )
     finally:
         torch.set_num_threads(threads)
     seconds = time.perf_counter() - t0
+    found = gathered.results
     done = {r["image"]: r for r in found if "error" not in r}
     dets = {n: torch.tensor(r["detections"], dtype=torch.float64).reshape(-1, 6) for n, r in done.items()}
     sizes = {n: (int(r["width"]), int(r["height"])) for n, r in done.items()}
@@ -115,7 +118,7 @@ def detect_flow(
     skipped = {r["image"]: r["error"] for r in found if "error" in r}
     rows, summary = record_detections(
         outputs, dets, sizes, skipped, path, seconds, p.detect.predict, p.provenance(),
-        extra={"epoch": epoch, "task_runner": dask or "threads"},
+        extra={"epoch": epoch, "task_runner": dask or "threads", "cached": gathered.cached},
     )  # fmt: skip
     store.append(
         tables or out / "tables",

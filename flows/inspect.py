@@ -124,8 +124,9 @@ def inspect_flow(
     use_gcps
         ``False``: leave the GCPs out (the flight is placed with the dam's current transform).
     dask
-        Where the per-image detection tasks run: a Dask scheduler's address, ``local``
-        (a two-worker cluster here) or ``None`` (threads here).
+        Where the per-image tasks (detect, localise, thermal) run: a Dask scheduler's
+        address, ``local`` (a two-worker cluster here, started for each stage) or ``None``
+        (threads here).
     force
         Run the stages even when the recorded inspection is up to date.
 
@@ -192,7 +193,7 @@ def inspect_flow(
         "localise",
         lambda: localise_flow(
             flight.path, dam_config, transform, run.localise.path, p, labels=labels, detector=False,
-            surface=surface, tables=dam.tables, cache_root=run.cache,
+            surface=surface, tables=dam.tables, dask=dask,
         ),
     )  # fmt: skip
     if located is not None:
@@ -203,7 +204,7 @@ def inspect_flow(
             "thermal",
             lambda: thermal_detect_flow(
                 flight.path, dam_config, transform, run.thermal.path, p, surface=surface,
-                tables=dam.tables, cache_root=run.cache,
+                tables=dam.tables, dask=dask,
             ),
         )  # fmt: skip
         if seepage is not None and not seepage["images_used"]:  # a stage that read nothing failed

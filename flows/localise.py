@@ -1,10 +1,9 @@
 """Flow ``localise``: a later flight's targets in the dam frame, and the electronic fence.
 
 ingest (metadata) → detect (the trained detector over the images, unless label files
-are given: :func:`flows.detect.detect_flow`) → localise (laser shots and detections
-through the fitted transform, cached by content; it writes its targets under
-``cache_root`` and returns where) → targets table → fence (this flight's alerts; dwell
-records and
+are given: :func:`flows.detect.detect_flow`) → localise (one task per image: its laser
+shot and detections through the fitted transform, cached by content; run in threads or
+on Dask workers) → targets table → fence (this flight's alerts; dwell records and
 hotspots over every flight of the dam in the tables) → the files of
 :class:`damwatch.dataset.LocaliseOutputs`::
 
@@ -16,27 +15,30 @@ hotspots over every flight of the dam in the tables) → the files of
     TABLES/targets, alerts, dwell   the parquet tables (by dam and epoch)
     detect/detect.json, detections.parquet    the detector's run (when it ran)
     TABLES/detections                the detections table
-    CACHE/localise-<hash>/          the localise task's files, by content (OUT/.cache)
 """
 
 from __future__ import annotations
 
-import json
 import time
 from pathlib import Path
 from typing import Any
 
 import pandas as pd
-from prefect import flow
+from prefect import flow, unmapped
 
 from damwatch import store
 from damwatch.atomic import write_json_atomic
 from damwatch.damconfig import load_dam_config
 from damwatch.dataset import EpochData, LocaliseOutputs
 from damwatch.fence.geojson import cells_geojson, points_geojson, write_geojson
-from damwatch.params import Params
+from damwatch.ingest.dji import list_dji_images
+from damwatch.localise.targets import ImageTargets, targets_table
+from damwatch.params import IngestParams, LocaliseParams, Params
+from damwatch.transform.io import read_transform
 from flows.detect import detect_flow
-from tasks.localise import fence_task, localise_task, save_table_task
+from flows.runners import Gathered, gather, task_runner
+from tasks.localise import fence_task, localise_image_task, save_table_task, targets_producer
+from tasks.surface import surface_model
 
 __all__ = ["localise_flow", "write_fence_outputs"]
 
@@ -54,6 +56,32 @@ _POINT_PROPS = (
 )
 
 
+@flow(name="localise-images", persist_result=False)
+def _localise_images(
+    images: list[Path],
+    labels: list[Path | None],
+    transform_json: Path,
+    surface: Path | None,
+    ingest: IngestParams,
+    params: LocaliseParams,
+    dam: str,
+    epoch: str,
+) -> Gathered:
+    """One ``localise`` task per image, run by the flow's task runner (threads, or Dask)."""
+    futures = localise_image_task.map(
+        images, labels, *(unmapped(a) for a in (transform_json, surface, ingest, params, dam, epoch))
+    )
+    return gather(futures, "localise")
+
+
+def _label_file(labels: Path | None, image: Path) -> Path | None:
+    """The image's label file in ``labels``, where there is one."""
+    if labels is None:
+        return None
+    label = labels / f"{image.stem}.txt"
+    return label if label.is_file() else None
+
+
 @flow(name="localise", persist_result=False)
 def localise_flow(
     epoch: Path,
@@ -64,7 +92,6 @@ def localise_flow(
     labels: Path | None = None,
     surface: Path | None = None,
     tables: Path | None = None,
-    cache_root: Path | None = None,
     detector: bool = True,
     weights: Path | None = None,
     dask: str | None = None,
@@ -91,15 +118,13 @@ def localise_flow(
         ``detect.predict.weights``) over the images and locate what it finds; with
         ``detector=False``, only the laser shots.
     dask
-        Where the detector's per-image tasks run (:func:`flows.runners.task_runner`).
+        Where the per-image ``detect`` and ``localise`` tasks run
+        (:func:`flows.runners.task_runner`).
     surface
         Surface model (a laser scan, an SfM cloud or a mesh); ``EPOCH/scan/scan.ply``
         where it exists, else none (then only near-nadir laser shots' detections).
     tables
         Parquet tables root (``out/tables`` by default).
-    cache_root
-        Where the localise task keeps its files by content (``out/.cache`` by default); a
-        cache hit reads the files of the run that made them, wherever they are.
     """
     t0 = time.perf_counter()
     p = params or Params()
@@ -109,7 +134,6 @@ def localise_flow(
     surface = surface if surface is not None else flight.scan_if_any()
     outputs = LocaliseOutputs(out)
     tables = tables or outputs.tables
-    cache_root = cache_root or outputs.cache
     out.mkdir(parents=True, exist_ok=True)
     epoch_id = flight.id
     detected = None
@@ -119,28 +143,24 @@ def localise_flow(
         )
         labels = Path(detected["labels"])
 
-    args = (
-        images,
-        labels,
-        transform_json,
-        surface,
-        p.ingest,
-        p.localise,
-        cfg.name,
-        epoch_id,
-        str(cache_root),
-    )
-    state = localise_task(*args, return_state=True)
-    located: dict[str, Any] = state.result()
-    cached = state.name == "Cached"
-    if cached and not (Path(located["targets"]).is_file() and Path(located["details"]).is_file()):
-        located = localise_task.with_options(refresh_cache=True)(*args)  # the cache outlived its files
-        cached = False
-    targets = pd.read_parquet(located["targets"])
-    details = json.loads(Path(located["details"]).read_text(encoding="utf-8"))
+    _, _, transform_doc = read_transform(transform_json)  # a bad transform or surface fails here, once
+    if surface is not None:
+        surface_model(
+            surface, cell_m=p.localise.surface_cell_m, fill_distance_m=p.localise.surface_fill_distance_m
+        )
+    files, unlisted = list_dji_images(images)
+    label_files = [_label_file(labels, f) for f in files]
+    run_images = _localise_images.with_options(task_runner=task_runner(dask))
+    found = run_images(files, label_files, transform_json, surface, p.ingest, p.localise, cfg.name, epoch_id)
+    located = targets_table([ImageTargets.from_record(doc) for doc in found.results], p.localise.confidence)
+    put_aside = {s.path.name: s.reason for s in unlisted}
+    for doc in found.results:
+        put_aside |= doc["put_aside"]
+    targets = located.targets
     targets.to_csv(outputs.table("targets", ".csv"), index=False)
     write_geojson(points_geojson(targets, properties=_POINT_PROPS), outputs.table("targets", ".geojson"))
-    crs, producer = located["crs"], located["producer"]
+    crs = str(transform_doc["crs"]["srs"])
+    producer = targets_producer(transform_doc, p.localise, labels)
     save_table_task(targets, tables, "targets", dam=cfg.name, epoch=epoch_id, crs=crs, producer=producer)
 
     summary: dict[str, Any] = {
@@ -152,13 +172,15 @@ def localise_flow(
         "detections_from": "detector"
         if detected is not None
         else ("labels" if labels is not None else "none"),
-        "images_used": located["images_used"],
+        "images": len(files),
+        "images_used": located.images_used,
         "targets": len(targets),
         "by_method": {str(k): int(v) for k, v in targets["method"].value_counts().items()},
-        "unlocated": details["unlocated"],
-        "no_laser_range": details["no_laser_range"],
-        "put_aside": details["put_aside"],
-        "cached": cached,
+        "unlocated": [vars(u) for u in located.unlocated],
+        "no_laser_range": located.no_range,
+        "put_aside": put_aside,
+        "cached": found.cached,  # images whose result came from the task cache
+        "task_runner": dask or "threads",
     } | p.provenance()
     if detected is not None:
         summary["detect"] = {

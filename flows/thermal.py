@@ -1,12 +1,14 @@
 """Flows ``thermal-detect`` (one flight's seepage anomalies) and ``seepage-trend`` (across epochs).
 
-thermal-detect: thermal images + wide images' metadata + the fitted transform + the
-surface model → thermal-detect task (cached by content; writes under ``cache_root``) →
-the files of :class:`damwatch.dataset.ThermalOutputs`::
+thermal-detect: thermal images, each paired with its wide capture (its metadata) + the
+fitted transform + the surface model → one thermal-detect task per image (its regions on
+the dam; cached by content; run in threads or on Dask workers) → the regions fused into
+anomalies → the files of :class:`damwatch.dataset.ThermalOutputs`::
 
     anomalies.csv, anomalies.geojson   one row / feature per anomaly (status alarm|outside|excluded)
     regions.csv                        every cold region of every image, before fusion
-    thermal.json                       counts, time per image, what could not be read or posed
+    thermal.json                       counts, per image figures and radiometric parameters,
+                                       what could not be read or posed
     TABLES/seepage                     the parquet table (by dam and epoch)
 
 seepage-trend: every epoch's ``seepage`` table → :mod:`damwatch.trend` → the files of
@@ -21,18 +23,24 @@ from typing import Any
 
 import numpy as np
 import pandas as pd
-from prefect import flow
+from prefect import flow, unmapped
 from shapely import wkt
 
 from damwatch import store
-from damwatch.damconfig import load_dam_config
+from damwatch.damconfig import DamConfig, load_dam_config
 from damwatch.dataset import EpochData, ThermalOutputs, TrendOutputs
 from damwatch.errors import ConfigError
 from damwatch.fence.geojson import write_geojson
-from damwatch.params import Params
-from damwatch.thermal.fuse import ANOMALY_COLUMNS
+from damwatch.ingest.dji import list_dji_images
+from damwatch.params import IngestParams, LocaliseParams, Params, ThermalParams
+from damwatch.thermal.fuse import ANOMALY_COLUMNS, ImageSeepage, anomalies_frame, fuse_flight, regions_frame
+from damwatch.thermal.place import PlacedRegion, Zones
+from damwatch.thermal.read import list_thermal_images
+from damwatch.transform.io import read_transform
+from flows.runners import Gathered, gather, task_runner
 from tasks.localise import save_table_task
-from tasks.thermal import thermal_detect_task, write_json
+from tasks.surface import surface_model
+from tasks.thermal import thermal_image_task, thermal_producer, write_json
 
 __all__ = ["CSV_COLUMNS", "seepage_trend", "thermal_detect_flow"]
 
@@ -69,6 +77,22 @@ def _geojson(anomalies: pd.DataFrame, epoch: str) -> dict[str, Any]:
     return {"type": "FeatureCollection", "crs_note": CRS_NOTE, "features": features}
 
 
+@flow(name="thermal-images", persist_result=False)
+def _thermal_images(
+    thermal: list[Path],
+    wide: list[Path | None],
+    transform_json: Path,
+    surface: Path,
+    dam: DamConfig,
+    ingest: IngestParams,
+    localise: LocaliseParams,
+    params: ThermalParams,
+) -> Gathered:
+    """One ``thermal-detect`` task per image, run by the flow's task runner (threads, or Dask)."""
+    same = (transform_json, surface, dam, ingest, localise, params)
+    return gather(thermal_image_task.map(thermal, wide, *(unmapped(a) for a in same)), "thermal")
+
+
 @flow(name="thermal-detect", persist_result=False)
 def thermal_detect_flow(
     epoch: Path,
@@ -78,7 +102,7 @@ def thermal_detect_flow(
     params: Params | None = None,
     surface: Path | None = None,
     tables: Path | None = None,
-    cache_root: Path | None = None,
+    dask: str | None = None,
 ) -> dict[str, Any]:
     """Find one flight's potential seepage and place it on the dam.
 
@@ -99,8 +123,8 @@ def thermal_detect_flow(
         where it exists.
     tables
         Parquet tables root (``out/tables`` by default).
-    cache_root
-        Where the task keeps its files by content (``out/.cache`` by default).
+    dask
+        Where the per-image tasks run (:func:`flows.runners.task_runner`).
 
     Raises
     ------
@@ -123,60 +147,51 @@ def thermal_detect_flow(
         )
     outputs = ThermalOutputs(out)
     tables = tables or outputs.tables
-    cache_root = cache_root or outputs.cache
     out.mkdir(parents=True, exist_ok=True)
-    args = (
-        flight.thermal,
-        flight.images(),
-        transform_json,
-        surface,
-        cfg,
-        p.ingest,
-        p.localise,
-        p.thermal,
-        flight.id,
-        str(cache_root),
+    _, _, transform_doc = read_transform(transform_json)  # a bad transform or surface fails here, once
+    surface_model(
+        surface, cell_m=p.localise.surface_cell_m, fill_distance_m=p.localise.surface_fill_distance_m
     )
-    state = thermal_detect_task(*args, return_state=True)
-    doc: dict[str, Any] = state.result()
-    cached = state.name == "Cached"
-    if cached and not all(Path(doc[k]).is_file() for k in ("anomalies", "regions", "details")):
-        doc = thermal_detect_task.with_options(refresh_cache=True)(*args)  # the cache outlived its files
-        cached = False
-    anomalies = pd.read_parquet(doc["anomalies"])
-    regions = pd.read_parquet(doc["regions"])
-    details = _read_json(Path(doc["details"]))
+    thermal = list_thermal_images(flight.thermal)
+    wide = {EpochData.wide_capture(f): f for f in list_dji_images(flight.images())[0]}
+    pairs = [wide.get(EpochData.thermal_capture(f)) for f in thermal]
+    run_images = _thermal_images.with_options(task_runner=task_runner(dask))
+    found = run_images(thermal, pairs, transform_json, surface, cfg, p.ingest, p.localise, p.thermal)
+    seen = [
+        ImageSeepage([PlacedRegion.from_record(r) for r in doc["regions"]], doc["figures"])
+        for doc in found.results
+        if "figures" in doc
+    ]
+    fused = fuse_flight(seen, p.thermal, Zones.from_config(cfg))
+    anomalies, regions = anomalies_frame(fused.anomalies), regions_frame(fused.regions)
     anomalies[list(CSV_COLUMNS)].to_csv(outputs.anomalies_csv, index=False)
     regions.to_csv(outputs.regions_csv, index=False)
     write_geojson(_geojson(anomalies, flight.id), outputs.anomalies_geojson)
-    save_table_task(
-        anomalies, tables, "seepage", dam=cfg.name, epoch=flight.id, crs=doc["crs"], producer=doc["producer"]
-    )
-    seconds = [r["seconds"] for r in details["per_image"]]
+    producer = thermal_producer(transform_doc, p.thermal, surface)
+    crs = str(transform_doc["crs"]["srs"])
+    save_table_task(anomalies, tables, "seepage", dam=cfg.name, epoch=flight.id, crs=crs, producer=producer)
+    seconds = [r["seconds"] for r in fused.per_image]
     summary: dict[str, Any] = {
         "damwatch_thermal": 1,
         "epoch": flight.id,
         "transform": str(transform_json),
         "surface": str(surface),
-        "images_used": doc["images_used"],
+        "images": len(thermal),
+        "images_used": len(seen),
         "anomalies": len(anomalies),
         "by_status": {str(k): int(v) for k, v in anomalies["status"].value_counts().items()},
         "regions": len(regions),
         "seconds_per_image": float(np.median(seconds)) if seconds else None,
-        "unreadable": details["unreadable"],
-        "unposed": details["unposed"],
-        "cached": cached,
+        "unreadable": {d["image"]: d["unreadable"] for d in found.results if "unreadable" in d},
+        "unposed": {d["image"]: d["unposed"] for d in found.results if "unposed" in d},
+        "per_image": fused.per_image,
+        "measurement": [d["measurement"] for d in found.results if "measurement" in d],
+        "cached": found.cached,  # images whose result came from the task cache
+        "task_runner": dask or "threads",
         "seconds": round(time.perf_counter() - t0, 2),
     } | p.provenance()
     write_json(summary, outputs.summary)
     return summary | {"out": out}
-
-
-def _read_json(path: Path) -> dict[str, Any]:
-    import json
-
-    doc: dict[str, Any] = json.loads(path.read_text(encoding="utf-8"))
-    return doc
 
 
 @flow(name="seepage-trend", persist_result=False)

@@ -1,7 +1,8 @@
 """Stages ``localise`` and ``fence`` as Prefect tasks: targets (cached by content), fence, tables.
 
-``localise`` writes its targets to files and persists only a small JSON document saying
-where; ``fence`` and ``save-table`` results stay in memory (``persist_result=False``).
+``localise`` is one task per image (:func:`flows.localise.localise_flow` fans it out over
+a flight and gathers the targets table); its result is the image's rows as a small JSON
+document. ``fence`` and ``save-table`` results stay in memory (``persist_result=False``).
 """
 
 from __future__ import annotations
@@ -15,79 +16,79 @@ import pandas as pd
 from prefect import task
 
 from damwatch import store
-from damwatch.atomic import atomic_file, write_json_atomic
 from damwatch.damconfig import FenceZone
+from damwatch.errors import ImageMetadataError, InputFileError
 from damwatch.fence.watch import watch
-from damwatch.ingest.cameras import read_cameras
-from damwatch.localise.detections import read_yolo_folder
-from damwatch.localise.surface import Surface
-from damwatch.localise.targets import localise_flight
+from damwatch.ingest.dji import ImageRecord, read_dji_metadata
+from damwatch.localise.detections import Detection, read_yolo_labels
+from damwatch.localise.targets import ImageTargets, localise_image
 from damwatch.params import FenceParams, IngestParams, LocaliseParams
 from damwatch.sfm.priors import camera_guess
 from damwatch.transform.io import read_transform, transform_covariance
-from tasks.caching import RESULT_SERIALIZER, cache_key_ignoring, code_hash, task_cache_key, value_hash
+from tasks.caching import RESULT_SERIALIZER, content_cache_key, value_hash
 from tasks.retry import RETRY_TRANSIENT
+from tasks.surface import surface_model
 
-__all__ = ["fence_task", "localise_task", "localise_workdir", "save_table_task", "targets_producer"]
-
-
-def localise_workdir(cache_root: Path, inputs: dict[str, Any]) -> Path:
-    """The content-addressed folder of one flight's targets: its inputs' contents and this
-    module's import closure (:func:`tasks.caching.code_hash`), as the task's cache key."""
-    key = task_cache_key("localise", code_hash(__name__), inputs)
-    return cache_root / f"localise-{key.rpartition('-')[2][:20]}"
+__all__ = ["fence_task", "localise_image_task", "save_table_task", "targets_producer"]
 
 
 @task(
     **RETRY_TRANSIENT,
     name="localise",
-    cache_key_fn=cache_key_ignoring("cache_root"),
+    cache_key_fn=content_cache_key,
     persist_result=True,
     result_serializer=RESULT_SERIALIZER,
 )
-def localise_task(
-    images: Path,
-    labels: Path | None,
+def localise_image_task(
+    image: Path,
+    label: Path | None,
     transform_json: Path,
     surface_file: Path | None,
     ingest: IngestParams,
     params: LocaliseParams,
     dam: str,
     epoch: str,
-    cache_root: str,
 ) -> dict[str, Any]:
-    """Locate the flight's laser shots and detections; write them under ``cache_root``.
+    """Locate one image's laser shot and detections (the fan-out unit: one task per image,
+    cached by the contents of the image, its label file, the transform and the surface).
 
-    ``cache_root`` is not part of the cache key (where the files go decides nothing in
-    them): a cache hit returns the folder the first run wrote, wherever that is.
+    Parameters
+    ----------
+    image
+        The wide image (its DJI metadata give the pose and the laser range).
+    label
+        Its YOLO label file (with scores), or ``None`` for no detections.
 
     Returns
     -------
     dict
-        A JSON document: ``targets`` (path of the targets parquet,
-        :data:`damwatch.localise.targets.TARGET_COLUMNS`), ``details`` (path of a JSON
-        file: ``unlocated`` items with their reasons, ``no_laser_range`` images,
-        ``put_aside`` label files and images with why), ``n_targets``, ``images_used``,
-        ``crs`` (the transform's local SRS) and ``producer`` (:func:`targets_producer`).
+        :meth:`damwatch.localise.targets.ImageTargets.record`, with ``put_aside``: the
+        image or its label file, when it could not be read, with why.
     """
-    table = read_cameras(images)
+    try:
+        meta = read_dji_metadata(image)
+    except ImageMetadataError as exc:
+        return ImageTargets(image.name).record() | {"put_aside": {image.name: str(exc)}}
+    put_aside: dict[str, str] = {}
+    boxes: list[Detection] = []
+    if label is not None:
+        try:
+            boxes = read_yolo_labels(label, meta.width or 0, meta.height or 0)
+        except InputFileError as exc:
+            put_aside[label.name] = str(exc)
     transform, _, doc = read_transform(transform_json)
-    sizes = {r.path.name: (r.meta.width or 0, r.meta.height or 0) for r in table.records}
-    detections, bad_labels = read_yolo_folder(labels, sizes) if labels is not None else ({}, {})
-    surface = (
-        Surface.read(
+    surface = None
+    if surface_file is not None:
+        surface = surface_model(
             surface_file, cell_m=params.surface_cell_m, fill_distance_m=params.surface_fill_distance_m
         )
-        if surface_file is not None
-        else None
-    )
     sigma_z = surface.sigma_z_m if surface is not None and surface.sigma_z_m is not None else 0.0
     sigma_z = sigma_z if math.isfinite(sigma_z) else 0.0  # NaN: no DEM cell held 3 points
-    result = localise_flight(
-        table.records,
+    found = localise_image(
+        ImageRecord(image, meta),
         transform,
-        detections=detections,
-        intrinsics_for=lambda m: camera_guess(m.image_source, m.width or 1, m.height or 1),
+        detections=boxes,
+        intrinsics=camera_guess(meta.image_source, meta.width or 1, meta.height or 1),
         surface=surface,
         params=params,
         lever_arm_m=ingest.lever_arm_m,
@@ -96,35 +97,7 @@ def localise_task(
         dam=dam,
         epoch=epoch,
     )
-    skipped = {s.path.name: s.reason for s in table.skipped}
-    inputs = {
-        "images": images,
-        "labels": labels,
-        "transform_json": transform_json,
-        "surface_file": surface_file,
-        "ingest": ingest,
-        "params": params,
-        "dam": dam,
-        "epoch": epoch,
-    }
-    workdir = localise_workdir(Path(cache_root), inputs)
-    targets_file, details_file = workdir / "targets.parquet", workdir / "details.json"
-    with atomic_file(targets_file) as fh:
-        result.targets.to_parquet(fh, index=False)
-    details = {
-        "unlocated": [{"image": u.image, "item": u.item, "reason": u.reason} for u in result.unlocated],
-        "no_laser_range": list(result.no_range),
-        "put_aside": bad_labels | skipped,
-    }
-    write_json_atomic(details, details_file)
-    return {
-        "targets": str(targets_file),
-        "details": str(details_file),
-        "n_targets": len(result.targets),
-        "images_used": result.images_used,
-        "crs": str(doc["crs"]["srs"]),
-        "producer": targets_producer(doc, params, labels),
-    }
+    return found.record() | {"put_aside": put_aside}
 
 
 @task(name="fence", persist_result=False)
@@ -140,7 +113,8 @@ def fence_task(
 
 
 def targets_producer(transform_doc: dict[str, Any], params: LocaliseParams, labels: Path | None) -> str:
-    """Short hash of what located the targets: the transform, the settings, the detections."""
+    """Short hash of what located the targets: the transform, the settings, the detections
+    (the label folder's contents)."""
     core = {k: transform_doc[k] for k in ("model", "crs", "parameters")}
     h = hashlib.sha256()
     for part in (value_hash(core), value_hash(params), value_hash(labels) if labels is not None else "-"):

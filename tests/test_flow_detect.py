@@ -97,6 +97,7 @@ def test_the_same_tables_from_threads_and_from_a_two_worker_dask_cluster(
     """The per-image detection tasks fan out; where they run changes no bit of the table."""
     import cv2
     import pandas as pd
+    from prefect.settings import PREFECT_TASKS_REFRESH_CACHE, temporary_settings
 
     from damwatch.dataset import DamData
     from flows.detect import detect_flow
@@ -113,8 +114,10 @@ def test_the_same_tables_from_threads_and_from_a_two_worker_dask_cluster(
     runs = {}
     for runner in (None, "local"):
         out = tmp_path / f"out-{runner}"
-        runs[runner] = detect_flow(images, out, params, dam="d", epoch="e", dask=runner)
+        with temporary_settings({PREFECT_TASKS_REFRESH_CACHE: True}):  # each run computes afresh
+            runs[runner] = detect_flow(images, out, params, dam="d", epoch="e", dask=runner)
         assert runs[runner]["skipped"].keys() == {"broken.jpg"} and runs[runner]["images"] == 4
+        assert runs[runner]["cached"] == 0 and runs[runner]["task_runner"] == (runner or "threads")
     threads = pd.read_parquet(tmp_path / "out-None" / "detections.parquet")
     dask = pd.read_parquet(tmp_path / "out-local" / "detections.parquet")
     assert len(threads) > 0 and threads.equals(dask)

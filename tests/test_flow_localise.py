@@ -12,12 +12,14 @@ from typing import Any
 import numpy as np
 import pandas as pd
 import pytest
+from prefect.settings import PREFECT_TASKS_REFRESH_CACHE, temporary_settings
 
 from damwatch import store
 from damwatch.damconfig import load_dam_config
 from damwatch.dataset import EpochData
 from damwatch.fence.zones import Fence
 from damwatch.ingest.dji import ImageMetadata
+from damwatch.localise.targets import ImageTargets
 from damwatch.params import Params
 from damwatch.synth.dji_metadata import write_dji_jpeg
 from damwatch.synth.twin import label_owners
@@ -44,14 +46,14 @@ def twin(three_flight_twin: Path) -> Path:
 
 
 def _locate(args: tuple[Any, ...], *, refresh: bool) -> tuple[str, dict[str, Any]]:
-    """Run the localise task alone in a flow: its state's name and its document."""
+    """Run the localise task of one image alone in a flow: its state's name and its document."""
     from prefect import flow
 
-    from tasks.localise import localise_task
+    from tasks.localise import localise_image_task
 
     @flow(name="locate", persist_result=False)
     def locate() -> tuple[str, dict[str, Any]]:
-        state = localise_task.with_options(refresh_cache=refresh)(*args, return_state=True)
+        state = localise_image_task.with_options(refresh_cache=refresh)(*args, return_state=True)
         return state.name, state.result()
 
     return locate()
@@ -118,33 +120,38 @@ def test_fence_on_two_flights_of_the_twin(twin: Path, tmp_path: Path) -> None:
         twin / "epochs" / EPOCHS[0], twin / "dam.yaml", truth_t, tmp_path / "again", Params(), tables=tables,
         labels=EpochData(twin / "epochs" / EPOCHS[0]).labels,
     )  # fmt: skip
-    assert again["cached"] is True and again["targets"] == runs[0]["targets"]
+    assert again["cached"] == again["images"] > 0 and again["targets"] == runs[0]["targets"]
     assert pd.read_csv(tmp_path / "again" / "targets.csv").equals(
         pd.read_csv(tmp_path / EPOCHS[0] / "targets.csv")
     )
+    # the same per-image tasks on a two-worker Dask cluster, computed afresh: the same bytes
+    with temporary_settings({PREFECT_TASKS_REFRESH_CACHE: True}):
+        on_dask = localise_flow(
+            twin / "epochs" / EPOCHS[0], twin / "dam.yaml", truth_t, tmp_path / "dask", Params(),
+            tables=tmp_path / "dask-tables", labels=EpochData(twin / "epochs" / EPOCHS[0]).labels,
+            dask="local",
+        )  # fmt: skip
+    assert (on_dask["task_runner"], on_dask["cached"], on_dask["images"]) == ("local", 0, again["images"])
+    for name in ("targets.csv", "alerts.csv"):
+        assert (tmp_path / "dask" / name).read_bytes() == (tmp_path / EPOCHS[0] / name).read_bytes(), name
 
-    # the stored results are plain JSON: the localise task's a small document naming its files
-    records = {k: v for k, v in stored_results(storage_folder()).items() if k.startswith("localise-")}
-    mine = {
-        Path(d["targets"]).parent.parent.parent.name: d
-        for d in records.values()
-        if str(tmp_path) in d["targets"]
-    }
-    assert set(mine) == set(EPOCHS)
-    for e, run in zip(EPOCHS, runs, strict=True):
-        assert mine[e]["n_targets"] == run["targets"] and Path(mine[e]["targets"]).is_file()
-        located = pd.read_parquet(mine[e]["targets"])
-        assert list(located["target_id"]) == list(pd.read_csv(tmp_path / e / "targets.csv")["target_id"])
-    # a hit returns that document; a fresh run the same one
+    # one task per image; its stored result is plain JSON: the image's rows, as the table holds them
     flight = EpochData(twin / "epochs" / EPOCHS[0])
+    table = pd.read_csv(tmp_path / EPOCHS[0] / "targets.csv")
+    image = flight.rgb_image(str(table.loc[table["method"] == "footpoint", "image"].iloc[0]))
     args = (
-        flight.images(), flight.labels_if_any(), truth_t, flight.scan_if_any(), Params().ingest,
-        Params().localise, cfg.name, EPOCHS[0], str(tmp_path / EPOCHS[0] / ".cache"),
+        image, flight.label_file(image.name), truth_t, flight.scan_if_any(), Params().ingest,
+        Params().localise, cfg.name, EPOCHS[0],
     )  # fmt: skip
     hit_state, hit = _locate(args, refresh=False)
     fresh_state, fresh = _locate(args, refresh=True)
     assert (hit_state, fresh_state) == ("Cached", "Completed")
-    assert hit == fresh == mine[EPOCHS[0]]
+    assert hit == json.loads(json.dumps(fresh, allow_nan=False))
+    assert hit in stored_results(storage_folder()).values()
+    rows = pd.DataFrame(ImageTargets.from_record(hit).rows)
+    mine = table[table["image"] == image.name]
+    assert list(rows["target_id"]) == list(mine["target_id"]) and len(rows) >= 2  # the laser and a person
+    np.testing.assert_allclose(rows[["X", "Y", "Z"]], mine[["X", "Y", "Z"]], rtol=0, atol=1e-12)
 
     # the fence on its own, from the tables (the last flight) and from a flight's targets.csv
     for source in (["--tables", str(tables)], ["--targets", str(tmp_path / EPOCHS[1] / "targets.csv")]):

@@ -88,7 +88,7 @@ def test_every_task_that_touches_files_has_the_policy() -> None:
     touching = [
         sfm.ingest_task, sfm.sfm_task, georeference.georeference_task, transform.fit_transform_task,
         transform.save_transform_task, transform.save_residuals_task, detect.detect_task, detect.train_task,
-        localise.localise_task, localise.save_table_task, thermal.thermal_detect_task,
+        localise.localise_image_task, localise.save_table_task, thermal.thermal_image_task,
         compare.cloud_compare_task, compare.change_task, compare.save_compare_rows_task,
     ]  # fmt: skip
     for t in touching:

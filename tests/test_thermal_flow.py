@@ -4,6 +4,7 @@ twin's scan), the seepage table, the trend across the epochs, the CLI's files an
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -33,7 +34,7 @@ def _truth(twin: Path) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
-def _cli(*args: str, cwd: Path) -> subprocess.CompletedProcess[str]:
+def _cli(*args: str, cwd: Path, env: dict[str, str] | None = None) -> subprocess.CompletedProcess[str]:
     return subprocess.run(
         [sys.executable, "-m", "flows.cli", *args],
         capture_output=True,
@@ -41,6 +42,7 @@ def _cli(*args: str, cwd: Path) -> subprocess.CompletedProcess[str]:
         cwd=cwd,
         timeout=600,
         check=False,
+        env=None if env is None else os.environ | env,
     )
 
 
@@ -199,16 +201,23 @@ def test_cli_trend_writes_its_files(twin: Path, detected: dict[str, Any], tmp_pa
 
 @pytest.mark.flow
 def test_cli_detect_writes_the_flows_anomalies(twin: Path, detected: dict[str, Any], tmp_path: Path) -> None:
-    """``damwatch thermal detect`` on one flight: the anomalies the flow found, as CSV and GeoJSON."""
+    """``damwatch thermal detect --dask local`` on one flight, every image computed afresh on a
+    two-worker Dask cluster: the anomalies the flow found in threads, to the byte."""
     dam = DamData(twin)
     epoch = dam.epoch_ids()[0]
     out = tmp_path / "detect"
     r = _cli(
         "thermal", "detect", "--epoch", str(dam.epoch(epoch).path), "--dam", str(dam.dam_config),
-        "--transform", str(dam.truth.transform), "--out", str(out), cwd=tmp_path,
+        "--transform", str(dam.truth.transform), "--out", str(out), "--dask", "local", cwd=tmp_path,
+        env={"PREFECT_TASKS_REFRESH_CACHE": "true"},
     )  # fmt: skip
     assert r.returncode == 0, r.stderr
     files = ThermalOutputs(out)
+    summary = json.loads(files.summary.read_text(encoding="utf-8"))
+    assert (summary["task_runner"], summary["cached"]) == ("local", 0) and summary["images"] > 0
+    threads = ThermalOutputs(detected["root"] / epoch)
+    for name in ("anomalies_csv", "regions_csv", "anomalies_geojson"):
+        assert getattr(files, name).read_bytes() == getattr(threads, name).read_bytes(), name
     got = pd.read_csv(files.anomalies_csv)
     assert list(got.columns[:9]) == [
         "id",

@@ -146,7 +146,7 @@ def test_disjoint_regions_or_one_image_are_not_fused() -> None:
     assert sorted(a.views for a in flight.anomalies) == [1, 1, 1]
     # regions of one image never merge, even when their outlines touch
     r = flight.regions[0]
-    twin = PlacedRegion("a.tif", r.region, r.centroid_m, r.outline, r.area_m2, -3, -3, 1, "alarm", "")
+    twin = PlacedRegion("a.tif", r.centroid_px, r.centroid_m, r.outline, r.area_m2, -3, -3, 1, "alarm", "")
     assert len(fuse_regions([r, twin], Zones(None, ()), 0.2)) == 2
     assert fuse_regions([], Zones(None, ()), 0.2) == []
 

@@ -70,6 +70,7 @@ __all__ = [
     "JpegLayout",
     "SkippedImage",
     "jpeg_layout",
+    "list_dji_images",
     "read_dji_metadata",
     "read_dji_metadata_bytes",
     "rtk_flag_name",
@@ -318,24 +319,19 @@ def read_dji_metadata_bytes(data: bytes, *, name: str | Path = "<bytes>") -> Ima
     return _parse(data, Path(name))
 
 
-def scan_dji_folder(
+def list_dji_images(
     folder: str | Path, *, suffixes: Iterable[str] = IMAGE_SUFFIXES
-) -> tuple[list[ImageRecord], list[SkippedImage]]:
-    """Read every DJI JPEG in a folder; one bad file never stops the batch.
+) -> tuple[list[Path], list[SkippedImage]]:
+    """The image files of a folder, in name order, without reading them; a file that links
+    outside the folder is put aside (with the reason), not followed.
 
     Parameters
     ----------
     folder
-        The folder; not searched recursively. Files are visited in name order.
+        The folder; not searched recursively.
     suffixes
-        File name endings to read, case-insensitive; other files (DJI's ``.MRK``, ``.NAV``,
-        ``.DNG`` ...) are ignored.
-
-    Returns
-    -------
-    records, skipped
-        The images read, and each image that could not be, with the reason (the message of
-        the :class:`~damwatch.errors.ImageMetadataError`, which names the file).
+        File name endings to take, case-insensitive; other files (DJI's ``.MRK``,
+        ``.NAV``, ``.DNG`` ...) are ignored.
 
     Raises
     ------
@@ -349,7 +345,7 @@ def scan_dji_folder(
     except OSError as exc:
         raise ImageMetadataError(root, f"cannot list the image folder: {exc.strerror or exc}") from None
     root_resolved = root.resolve()
-    records: list[ImageRecord] = []
+    files: list[Path] = []
     skipped: list[SkippedImage] = []
     for entry in entries:
         if not entry.name.lower().endswith(wanted) or entry.is_dir():
@@ -357,11 +353,35 @@ def scan_dji_folder(
         if not entry.resolve().is_relative_to(root_resolved):
             skipped.append(SkippedImage(entry, f"{entry}: links outside {root}; copy the image in instead"))
             continue
+        files.append(entry)
+    return files, skipped
+
+
+def scan_dji_folder(
+    folder: str | Path, *, suffixes: Iterable[str] = IMAGE_SUFFIXES
+) -> tuple[list[ImageRecord], list[SkippedImage]]:
+    """Read every DJI JPEG in a folder (:func:`list_dji_images`); one bad file never stops
+    the batch.
+
+    Returns
+    -------
+    records, skipped
+        The images read, and each image that could not be, with the reason (the message of
+        the :class:`~damwatch.errors.ImageMetadataError`, which names the file).
+
+    Raises
+    ------
+    ImageMetadataError
+        Only if ``folder`` itself is not a readable folder.
+    """
+    files, skipped = list_dji_images(folder, suffixes=suffixes)
+    records: list[ImageRecord] = []
+    for entry in files:
         try:
             records.append(ImageRecord(entry, read_dji_metadata(entry)))
         except ImageMetadataError as exc:
             skipped.append(SkippedImage(entry, str(exc)))
-    return records, skipped
+    return records, sorted(skipped, key=lambda s: s.path.name)
 
 
 # --------------------------------------------------------------------------- JPEG

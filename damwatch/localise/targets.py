@@ -18,8 +18,10 @@ and the rest goes on.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
+from datetime import datetime
 from typing import Any
 
 import numpy as np
@@ -44,7 +46,16 @@ from damwatch.params import LocaliseParams
 from damwatch.progress import advance
 from damwatch.transform.models import Transform
 
-__all__ = ["TARGET_COLUMNS", "LocaliseResult", "Unlocated", "foot_pixel", "localise_flight"]
+__all__ = [
+    "TARGET_COLUMNS",
+    "ImageTargets",
+    "LocaliseResult",
+    "Unlocated",
+    "foot_pixel",
+    "localise_flight",
+    "localise_image",
+    "targets_table",
+]
 
 FloatArray = NDArray[np.float64]
 
@@ -116,6 +127,138 @@ class LocaliseResult:
     no_range: list[str] = field(default_factory=list)
 
 
+@dataclass(frozen=True)
+class ImageTargets:
+    """What one image gives the targets table (the fan-out unit of :func:`localise_flight`).
+
+    Attributes
+    ----------
+    image : str
+        The image's file name.
+    rows : list of dict
+        Its rows of the targets table, :data:`TARGET_COLUMNS` (before the error ellipses,
+        which :func:`targets_table` adds).
+    unlocated : list of Unlocated
+        The image, or its detections, left out with the reasons.
+    used : bool
+        Whether its pose was known.
+    no_range : bool
+        Whether its laser did not fire.
+    """
+
+    image: str
+    rows: list[dict[str, Any]] = field(default_factory=list)
+    unlocated: list[Unlocated] = field(default_factory=list)
+    used: bool = False
+    no_range: bool = False
+
+    def record(self) -> dict[str, Any]:
+        """The image's targets as plain JSON values: times as ISO strings, numbers as
+        Python floats (``"nan"``, ``"inf"``, ``"-inf"`` for the non-finite ones), so that
+        :meth:`from_record` gives back every value bit for bit."""
+        return {
+            "image": self.image,
+            "rows": [{k: _to_json(v) for k, v in row.items()} for row in self.rows],
+            "unlocated": [vars(u) for u in self.unlocated],
+            "used": self.used,
+            "no_range": self.no_range,
+        }
+
+    @classmethod
+    def from_record(cls, doc: Mapping[str, Any]) -> ImageTargets:
+        """The image's targets :meth:`record` wrote."""
+        rows = [{k: _from_json(k, v) for k, v in row.items()} for row in doc["rows"]]
+        unlocated = [Unlocated(**u) for u in doc["unlocated"]]
+        return cls(str(doc["image"]), rows, unlocated, bool(doc["used"]), bool(doc["no_range"]))
+
+
+_NON_FINITE = {"nan": float("nan"), "inf": float("inf"), "-inf": float("-inf")}
+
+
+def _to_json(value: Any) -> Any:
+    if isinstance(value, datetime):
+        return value.isoformat()
+    if isinstance(value, np.generic):
+        value = value.item()
+    if isinstance(value, float) and not math.isfinite(value):
+        return "nan" if math.isnan(value) else ("inf" if value > 0 else "-inf")
+    return value
+
+
+def _from_json(column: str, value: Any) -> Any:
+    if column == "time":
+        return None if value is None else datetime.fromisoformat(value)
+    if column in TARGET_COLUMNS[7:] and isinstance(value, str):
+        return _NON_FINITE[value]
+    return value
+
+
+def localise_image(
+    record: ImageRecord,
+    transform: Transform,
+    *,
+    detections: Sequence[Detection],
+    intrinsics: Intrinsics,
+    surface: Surface | None,
+    params: LocaliseParams,
+    lever_arm_m: ArrayLike,
+    surface_sigma_m: float = 0.0,
+    transform_cov_m2: ArrayLike | None = None,
+    dam: str = "",
+    epoch: str = "",
+) -> ImageTargets:
+    """Locate one image's laser shot and detections (the parameters as :func:`localise_flight`'s;
+    ``detections`` and ``intrinsics`` are this image's)."""
+    name = record.path.name
+    try:
+        g = capture_geometry(
+            record.path,
+            record.meta,
+            transform,
+            lever_arm_m=lever_arm_m,
+            gnss_sigma_m=(params.gnss_horizontal_m, params.gnss_vertical_m),
+        )
+    except ImageMetadataError as exc:
+        return ImageTargets(name, unlocated=[Unlocated(name, "image", str(exc))])
+    sigmas = SensorSigmas.from_params(params, surface_m=surface_sigma_m)
+    base = {"dam": dam, "epoch": epoch, "time": g.time, "image": name, "range_m": g.range_m}
+    base |= dict(zip(("camera_X", "camera_Y", "camera_Z"), g.camera_m.tolist(), strict=True))
+    rows: list[dict[str, Any]] = []
+    unlocated: list[Unlocated] = []
+    laser = None
+    if g.range_m is not None:
+        laser = locate_by_laser(g, sigmas, transform_cov_m2=transform_cov_m2)
+        c = intrinsics
+        rows.append(
+            _row(base, f"{name}#laser", "laser", "laser", laser, 0, laser.points_m[0], c.cx, c.cy, None)
+        )
+    boxes = list(detections)
+    if boxes:
+        rows += _locate_boxes(
+            g, intrinsics, boxes, laser, surface, sigmas, params, transform_cov_m2, base, unlocated
+        )
+    return ImageTargets(name, rows, unlocated, used=True, no_range=g.range_m is None)
+
+
+def targets_table(images: Sequence[ImageTargets], confidence: float) -> LocaliseResult:
+    """The flight's targets table from its images' (in the order given), with the planar
+    error ellipses at ``confidence``."""
+    table = pd.DataFrame([r for img in images for r in img.rows], columns=list(TARGET_COLUMNS))
+    table["time"] = pd.to_datetime(table["time"])
+    for col in TARGET_COLUMNS[7:]:
+        table[col] = table[col].astype("float64")
+    major, minor, azimuth = error_ellipses(
+        table["cov_xx"].to_numpy(), table["cov_xy"].to_numpy(), table["cov_yy"].to_numpy(), confidence
+    )
+    table["ellipse_major_m"], table["ellipse_minor_m"], table["ellipse_azimuth_deg"] = major, minor, azimuth
+    return LocaliseResult(
+        table,
+        [u for img in images for u in img.unlocated],
+        sum(img.used for img in images),
+        [img.image for img in images if img.no_range],
+    )
+
+
 def localise_flight(
     records: Sequence[ImageRecord],
     transform: Transform,
@@ -130,7 +273,8 @@ def localise_flight(
     dam: str = "",
     epoch: str = "",
 ) -> LocaliseResult:
-    """Locate the laser shots and detections of one flight.
+    """Locate the laser shots and detections of one flight: :func:`localise_image` in each
+    image, then :func:`targets_table`.
 
     Parameters
     ----------
@@ -156,62 +300,25 @@ def localise_flight(
     dam, epoch
         Written into every row.
     """
-    sigmas = SensorSigmas.from_params(params, surface_m=surface_sigma_m)
-    rows: list[dict[str, Any]] = []
-    unlocated: list[Unlocated] = []
-    no_range: list[str] = []
-    used = 0
+    images = []
     for k, record in enumerate(records):
         advance("localise", k + 1, len(records))
-        name = record.path.name
-        try:
-            g = capture_geometry(
-                record.path,
-                record.meta,
+        images.append(
+            localise_image(
+                record,
                 transform,
+                detections=detections.get(record.path.name, ()),
+                intrinsics=intrinsics_for(record.meta),
+                surface=surface,
+                params=params,
                 lever_arm_m=lever_arm_m,
-                gnss_sigma_m=(params.gnss_horizontal_m, params.gnss_vertical_m),
+                surface_sigma_m=surface_sigma_m,
+                transform_cov_m2=transform_cov_m2,
+                dam=dam,
+                epoch=epoch,
             )
-        except ImageMetadataError as exc:
-            unlocated.append(Unlocated(name, "image", str(exc)))
-            continue
-        used += 1
-        base = {"dam": dam, "epoch": epoch, "time": g.time, "image": name, "range_m": g.range_m}
-        base |= dict(zip(("camera_X", "camera_Y", "camera_Z"), g.camera_m.tolist(), strict=True))
-        intr = intrinsics_for(record.meta)
-        laser = None
-        if g.range_m is None:
-            no_range.append(name)
-        else:
-            laser = locate_by_laser(g, sigmas, transform_cov_m2=transform_cov_m2)
-            rows.append(
-                _row(
-                    base,
-                    f"{name}#laser",
-                    "laser",
-                    "laser",
-                    laser,
-                    0,
-                    laser.points_m[0],
-                    intr.cx,
-                    intr.cy,
-                    None,
-                )
-            )
-        boxes = list(detections.get(name, ()))
-        if boxes:
-            rows += _locate_boxes(
-                g, intr, boxes, laser, surface, sigmas, params, transform_cov_m2, base, unlocated
-            )
-    table = pd.DataFrame(rows, columns=list(TARGET_COLUMNS))
-    table["time"] = pd.to_datetime(table["time"])
-    for col in TARGET_COLUMNS[7:]:
-        table[col] = table[col].astype("float64")
-    major, minor, azimuth = error_ellipses(
-        table["cov_xx"].to_numpy(), table["cov_xy"].to_numpy(), table["cov_yy"].to_numpy(), params.confidence
-    )
-    table["ellipse_major_m"], table["ellipse_minor_m"], table["ellipse_azimuth_deg"] = major, minor, azimuth
-    return LocaliseResult(table, unlocated, used, no_range)
+        )
+    return targets_table(images, params.confidence)
 
 
 def _locate_boxes(

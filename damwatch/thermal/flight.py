@@ -17,6 +17,7 @@ from dataclasses import dataclass
 from numpy.typing import ArrayLike
 
 from damwatch.camera import CameraError
+from damwatch.dataset import EpochData
 from damwatch.errors import ImageMetadataError
 from damwatch.ingest.dji import ImageRecord
 from damwatch.localise.capture import capture_geometry
@@ -34,12 +35,6 @@ class PosedFlight:
 
     views: list[ThermalView]
     unposed: dict[str, str]
-
-
-def _wide_capture(name: str) -> str:
-    """``DJI_0001_W.JPG`` → ``DJI_0001`` (a name without ``_W`` is its own capture)."""
-    stem = name.rsplit(".", 1)[0]
-    return stem[:-2] if stem.upper().endswith("_W") and len(stem) > 2 else stem
 
 
 def pose_thermal_images(
@@ -68,7 +63,7 @@ def pose_thermal_images(
     gnss_sigma_m
         Antenna σ where an image carries none (not used for the pose itself).
     """
-    by_capture = {_wide_capture(r.path.name): r for r in records}
+    by_capture = {EpochData.wide_capture(r.path): r for r in records}
     views: list[ThermalView] = []
     unposed: dict[str, str] = {}
     for img in images:

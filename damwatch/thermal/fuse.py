@@ -35,10 +35,13 @@ __all__ = [
     "ANOMALY_COLUMNS",
     "Anomaly",
     "FlightSeepage",
+    "ImageSeepage",
     "ThermalView",
     "anomalies_frame",
     "anomalies_geojson",
     "detect_flight",
+    "detect_image",
+    "fuse_flight",
     "fuse_regions",
     "regions_frame",
 ]
@@ -235,8 +238,8 @@ def regions_frame(placed: Iterable[PlacedRegion]) -> pd.DataFrame:
             "score": p.score,
             "status": p.status,
             "zone": p.zone,
-            "u_px": p.region.centroid_px[0] + 0.5,
-            "v_px": p.region.centroid_px[1] + 0.5,
+            "u_px": p.centroid_px[0] + 0.5,
+            "v_px": p.centroid_px[1] + 0.5,
         }
         for p in placed
     ]
@@ -326,6 +329,58 @@ class FlightSeepage:
     per_image: list[dict[str, Any]] = field(default_factory=list)
 
 
+@dataclass(frozen=True, eq=False)
+class ImageSeepage:
+    """What one thermal image shows: its regions placed on the dam, and its figures.
+
+    Attributes
+    ----------
+    regions
+        The image's placed regions.
+    figures
+        ``image``, ``regions`` and ``rejected`` counts, ``gsd_m`` (``None`` when no pixel
+        meets the surface), ``seconds``.
+    """
+
+    regions: list[PlacedRegion]
+    figures: dict[str, Any]
+
+
+def detect_image(view: ThermalView, surface: Surface, params: ThermalParams, zones: Zones) -> ImageSeepage:
+    """The criterion in one image and its regions placed on the dam (the fan-out unit).
+
+    Parameters
+    ----------
+    view
+        The thermal image with its camera.
+    surface
+        The dam's surface model, local frame.
+    params
+        The ``thermal:`` section.
+    zones
+        Footprint and exclusion zones.
+    """
+    t0 = time.perf_counter()
+    fp = pixel_footprints(surface, view.intrinsics, view.pose)
+    gsd = fp.gsd_m
+    if not math.isfinite(gsd):
+        figures = {"image": view.name, "regions": 0, "rejected": {}, "gsd_m": None}
+        return ImageSeepage([], figures | {"seconds": time.perf_counter() - t0})
+    t = np.asarray(view.celsius, dtype=np.float64)
+    valid = np.isfinite(t) & np.isfinite(fp.area_m2)
+    det = detect_cold(t, params, pixel_area_m2=fp.area_m2, gsd_m=gsd, valid=valid)
+    here = place_regions(view.name, det, fp, surface, view.intrinsics, view.pose, zones)
+    figures = {"image": view.name, "regions": len(here), "rejected": det.rejected, "gsd_m": gsd}
+    return ImageSeepage(here, figures | {"seconds": time.perf_counter() - t0})
+
+
+def fuse_flight(images: Iterable[ImageSeepage], params: ThermalParams, zones: Zones) -> FlightSeepage:
+    """A flight's images fused: every image's regions into anomalies (see the module)."""
+    seen = list(images)
+    placed = [r for img in seen for r in img.regions]
+    return FlightSeepage(fuse_regions(placed, zones, params.fuse_overlap), placed, [i.figures for i in seen])
+
+
 def detect_flight(
     views: Iterable[ThermalView],
     surface: Surface,
@@ -334,7 +389,7 @@ def detect_flight(
     *,
     total: int | None = None,
 ) -> FlightSeepage:
-    """The criterion in each image, its regions placed on the dam, and fused into anomalies.
+    """:func:`detect_image` in each image of a flight, then :func:`fuse_flight`.
 
     Parameters
     ----------
@@ -349,36 +404,8 @@ def detect_flight(
     total
         Number of views, for the progress display.
     """
-    placed: list[PlacedRegion] = []
-    per_image: list[dict[str, Any]] = []
+    seen = []
     for k, v in enumerate(views):
-        t0 = time.perf_counter()
-        fp = pixel_footprints(surface, v.intrinsics, v.pose)
-        t = np.asarray(v.celsius, dtype=np.float64)
-        valid = np.isfinite(t) & np.isfinite(fp.area_m2)
-        gsd = fp.gsd_m
-        if not math.isfinite(gsd):
-            per_image.append(
-                {
-                    "image": v.name,
-                    "regions": 0,
-                    "rejected": {},
-                    "gsd_m": None,
-                    "seconds": time.perf_counter() - t0,
-                }
-            )
-            continue
-        det = detect_cold(t, params, pixel_area_m2=fp.area_m2, gsd_m=gsd, valid=valid)
-        here = place_regions(v.name, det, fp, surface, v.intrinsics, v.pose, zones)
-        placed += here
-        per_image.append(
-            {
-                "image": v.name,
-                "regions": len(here),
-                "rejected": det.rejected,
-                "gsd_m": gsd,
-                "seconds": time.perf_counter() - t0,
-            }
-        )
+        seen.append(detect_image(v, surface, params, zones))
         advance("thermal", k + 1, total)
-    return FlightSeepage(fuse_regions(placed, zones, params.fuse_overlap), placed, per_image)
+    return fuse_flight(seen, params, zones)

@@ -17,18 +17,19 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Literal
+from typing import Any, Literal
 
 import cv2
 import numpy as np
 import shapely
 from numpy.typing import NDArray
 from shapely import Point, Polygon
+from shapely.geometry import mapping, shape
 
 from damwatch.camera import Intrinsics, Pose, pixel_rays
 from damwatch.damconfig import DamConfig
 from damwatch.localise.surface import Surface
-from damwatch.thermal.criterion import ColdRegion, Detection
+from damwatch.thermal.criterion import Detection
 
 __all__ = ["Footprints", "PlacedRegion", "Status", "Zones", "pixel_footprints", "place_regions"]
 
@@ -112,8 +113,9 @@ class PlacedRegion:
     ----------
     image
         The thermal image's name.
-    region
-        The region in the image.
+    centroid_px
+        The region's mean pixel ``(u, v)`` in the image, in pixel indices (the first
+        pixel's centre at 0), as :attr:`~damwatch.thermal.criterion.ColdRegion.centroid_px`.
     centroid_m
         Area-weighted centroid, local X, Y, Z, shape (3,), metres.
     outline
@@ -125,7 +127,7 @@ class PlacedRegion:
     """
 
     image: str
-    region: ColdRegion
+    centroid_px: tuple[float, float]
     centroid_m: FloatArray
     outline: Polygon
     area_m2: float
@@ -134,6 +136,42 @@ class PlacedRegion:
     score: float
     status: Status
     zone: str
+
+    def record(self) -> dict[str, Any]:
+        """The region as plain JSON values (the outline as GeoJSON coordinates); every float
+        comes back bit for bit through :meth:`from_record`."""
+        return {
+            "image": self.image,
+            "centroid_px": [float(c) for c in self.centroid_px],
+            "centroid_m": [float(c) for c in self.centroid_m],
+            "outline": mapping(self.outline),
+            "area_m2": float(self.area_m2),
+            "dt_mean_k": float(self.dt_mean_k),
+            "dt_min_k": float(self.dt_min_k),
+            "score": float(self.score),
+            "status": self.status,
+            "zone": self.zone,
+        }
+
+    @classmethod
+    def from_record(cls, doc: dict[str, Any]) -> PlacedRegion:
+        """The region :meth:`record` wrote."""
+        outline = shape(doc["outline"])
+        if not isinstance(outline, Polygon):
+            raise ValueError(f"region of {doc['image']}: the outline is a {outline.geom_type}, not a polygon")
+        u, v = doc["centroid_px"]
+        return cls(
+            image=str(doc["image"]),
+            centroid_px=(float(u), float(v)),
+            centroid_m=np.asarray(doc["centroid_m"], dtype=np.float64),
+            outline=outline,
+            area_m2=float(doc["area_m2"]),
+            dt_mean_k=float(doc["dt_mean_k"]),
+            dt_min_k=float(doc["dt_min_k"]),
+            score=float(doc["score"]),
+            status=doc["status"],
+            zone=str(doc["zone"]),
+        )
 
 
 def _outline(mask: NDArray[np.bool_], surface: Surface, intrinsics: Intrinsics, pose: Pose) -> Polygon | None:
@@ -200,7 +238,16 @@ def place_regions(
         status, zone = zones.status(float(centroid[0]), float(centroid[1]))
         out.append(
             PlacedRegion(
-                image, r, centroid, outline, r.area_m2, r.dt_mean_k, r.dt_min_k, r.score, status, zone
+                image,
+                r.centroid_px,
+                centroid,
+                outline,
+                r.area_m2,
+                r.dt_mean_k,
+                r.dt_min_k,
+                r.score,
+                status,
+                zone,
             )
         )
     return out

@@ -85,6 +85,7 @@ __all__ = [
     "ThermalImage",
     "ThermalSource",
     "flir_raw_to_celsius",
+    "list_thermal_images",
     "read_thermal",
     "read_thermal_folder",
 ]
@@ -316,10 +317,28 @@ def read_thermal(path: str | Path, params: ThermalParams | None = None) -> Therm
     )
 
 
+def list_thermal_images(folder: str | Path, *, suffixes: Sequence[str] = THERMAL_SUFFIXES) -> list[Path]:
+    """The thermal image files of a folder (by name ending, case-insensitive), in name order.
+
+    Raises
+    ------
+    ThermalError
+        If ``folder`` is not a readable folder.
+    """
+    root = Path(folder)
+    try:
+        entries = sorted(root.iterdir(), key=lambda e: e.name)
+    except OSError as exc:
+        raise ThermalError(root, f"cannot list the thermal image folder: {exc.strerror or exc}") from None
+    wanted = tuple(s.lower() for s in suffixes)
+    return [e for e in entries if e.name.lower().endswith(wanted) and not e.is_dir()]
+
+
 def read_thermal_folder(
     folder: str | Path, params: ThermalParams | None = None, *, suffixes: Sequence[str] = THERMAL_SUFFIXES
 ) -> ThermalFolder:
-    """Read every thermal image of a folder; skip, and name, what cannot be read.
+    """Read every thermal image of a folder (:func:`list_thermal_images`); skip, and name,
+    what cannot be read.
 
     Parameters
     ----------
@@ -341,17 +360,9 @@ def read_thermal_folder(
     ThermalError
         Only if ``folder`` is not a readable folder.
     """
-    root = Path(folder)
-    try:
-        entries = sorted(root.iterdir(), key=lambda e: e.name)
-    except OSError as exc:
-        raise ThermalError(root, f"cannot list the thermal image folder: {exc.strerror or exc}") from None
-    wanted = tuple(s.lower() for s in suffixes)
     images: list[ThermalImage] = []
     skipped: list[SkippedThermal] = []
-    for entry in entries:
-        if not entry.name.lower().endswith(wanted) or entry.is_dir():
-            continue
+    for entry in list_thermal_images(folder, suffixes=suffixes):
         try:
             images.append(read_thermal(entry, params))
         except ThermalError as exc:
@@ -359,7 +370,6 @@ def read_thermal_folder(
     return ThermalFolder(images, skipped)
 
 
-# --------------------------------------------------------------------------- TIFF, PNG
 def _one_line(exc: BaseException) -> str:
     text = " ".join(str(exc).split()) or type(exc).__name__
     return text if len(text) <= 200 else text[:197] + "..."
