@@ -21,11 +21,21 @@ os.environ.setdefault("PREFECT_LOGGING_LEVEL", "WARNING")
 
 @pytest.fixture(scope="session")
 def prefect_server() -> Iterator[None]:
-    """One Prefect test server for every flow test of the session (~10-25 s to start)."""
+    """One Prefect test server for every flow test of the session (~10-25 s to start).
+
+    The ``damwatch`` commands the tests run in subprocesses use it too (``PREFECT_API_URL``
+    in the environment), instead of starting a temporary server each; a test of the
+    commands' own server start leaves it out of their environment.
+    """
+    from prefect.settings import PREFECT_API_URL
     from prefect.testing.utilities import prefect_test_harness
 
     with prefect_test_harness(server_startup_timeout=120):
-        yield
+        os.environ["PREFECT_API_URL"] = str(PREFECT_API_URL.value())
+        try:
+            yield
+        finally:
+            del os.environ["PREFECT_API_URL"]
 
 
 @pytest.fixture(scope="session")

@@ -15,7 +15,7 @@ import yaml
 from damwatch import store
 from damwatch.compare.io import read_cloud
 
-pytestmark = pytest.mark.flow  # each run starts a temporary Prefect server
+pytestmark = [pytest.mark.flow, pytest.mark.usefixtures("prefect_server")]  # the commands use its server
 
 OFFSET = np.array([0.0, 0.0, 300.0])
 

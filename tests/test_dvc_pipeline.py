@@ -10,6 +10,7 @@ import shutil
 import subprocess
 import sys
 from pathlib import Path
+from typing import Any
 
 import pytest
 import yaml
@@ -18,6 +19,17 @@ REPO = Path(__file__).resolve().parents[1]
 pytestmark = pytest.mark.flow
 DETECTOR_STAGES = ("detector_data", "kfold", "train", "evaluate")
 CODE = ("damwatch", "tasks", "flows")  # the stages' code dependencies
+
+
+FLOAT_OUTS = ("transform",)
+"""Stages whose outputs are least-squares results: bit-equal on one machine (``dvc repro``
+again runs nothing), but their last bits differ between machines (OpenBLAS picks its kernels
+by CPU), so their committed output hashes are not compared; their command, dependencies and
+params (what makes a lock stale) are."""
+
+
+def _without_out_hashes(stage: dict[str, Any]) -> dict[str, Any]:
+    return stage | {"outs": [{"path": o["path"]} for o in stage.get("outs", [])]}
 
 
 def _run(cmd: list[str], cwd: Path, env: dict[str, str]) -> str:
@@ -77,9 +89,10 @@ def test_dvc_repro(tmp_path: Path) -> None:
     lock = yaml.safe_load((tmp_path / "dvc.lock").read_text())
     committed = yaml.safe_load((REPO / "dvc.lock").read_text())
     for stage in ("synth", "transform"):
-        assert lock["stages"][stage] == committed["stages"].get(stage), (
-            f"dvc.lock is stale at {stage!r}: run dvc repro"
-        )
+        ours, theirs = lock["stages"][stage], committed["stages"].get(stage) or {}
+        if stage in FLOAT_OUTS:  # a fit's last bits follow the CPU's BLAS kernels: not a stale lock
+            ours, theirs = _without_out_hashes(ours), _without_out_hashes(theirs)
+        assert ours == theirs, f"dvc.lock is stale at {stage!r}: run dvc repro"
     assert set(committed["stages"]) == {"synth", "transform", *DETECTOR_STAGES}
 
     # the detector's stages at a budget of seconds: they all run, the others do not

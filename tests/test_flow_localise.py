@@ -25,6 +25,7 @@ from damwatch.synth.dji_metadata import write_dji_jpeg
 from damwatch.synth.twin import label_owners
 from tests.test_tasks_caching import storage_folder, stored_results
 
+pytestmark = pytest.mark.usefixtures("prefect_server")  # the flows and the commands use its server
 EPOCHS = ("2024-05-06", "2024-06-05")
 
 
@@ -60,7 +61,6 @@ def _locate(args: tuple[Any, ...], *, refresh: bool) -> tuple[str, dict[str, Any
 
 
 @pytest.mark.flow
-@pytest.mark.usefixtures("prefect_server")
 def test_fence_on_two_flights_of_the_twin(twin: Path, tmp_path: Path) -> None:
     from flows.localise import localise_flow
 

@@ -18,6 +18,8 @@ from damwatch import store
 from damwatch.dataset import DamData, ThermalOutputs, TrendOutputs
 from damwatch.params import Params
 
+pytestmark = pytest.mark.usefixtures("prefect_server")  # the flows and the commands use its server
+
 
 @pytest.fixture(scope="module")
 def twin(three_flight_twin: Path) -> Path:
