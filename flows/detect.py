@@ -103,9 +103,7 @@ def detect_flow(
     t0 = time.perf_counter()
     threads = torch.get_num_threads()
     try:
-        gathered = _detect_images.with_options(task_runner=task_runner(dask))(
-            files, path, p.detect.predict
-        )
+        gathered = _detect_images.with_options(task_runner=task_runner(dask))(files, path, p.detect.predict)
     finally:
         torch.set_num_threads(threads)
     seconds = time.perf_counter() - t0
