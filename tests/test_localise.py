@@ -3,11 +3,13 @@
 from __future__ import annotations
 
 import dataclasses
+import json
 from datetime import datetime
 from pathlib import Path
 
 import numpy as np
 import open3d as o3d
+import pandas as pd
 import pytest
 
 from damwatch.camera import Pose, pixel_rays, project
@@ -25,7 +27,7 @@ from damwatch.localise.locate import (
     nadir_offset_points,
 )
 from damwatch.localise.surface import Surface
-from damwatch.localise.targets import localise_flight
+from damwatch.localise.targets import ImageTargets, localise_flight, localise_image, targets_table
 from damwatch.params import LocaliseParams, SensorParams, SynthParams
 from damwatch.synth.remeasure import simulate_remeasurement
 from damwatch.synth.sensors import observe
@@ -206,17 +208,24 @@ def test_missing_gimbal_tags_name_the_tag(exact_world: TwinWorld) -> None:
         _geometry(meta, exact_world, "DJI_0009_W.JPG")
 
 
-def test_flight_table_lists_what_it_could_not_locate(exact_world: TwinWorld, tmp_path: Path) -> None:
-    world = exact_world
+def _three_shots_and_two_flawed(world: TwinWorld) -> tuple[list[ImageRecord], list[Detection], list]:  # type: ignore[type-arg]
+    """Three laser shots at GCPs, one image without gimbal tags, one without a range; a
+    detection around the principal point of each (the laser gives its centre)."""
     camera = world.profile.rgb_camera()
     shots = simulate_remeasurement(world, per_gcp=1)[:3]
     records = [ImageRecord(Path(f"S{k}.JPG"), s.meta) for k, s in enumerate(shots)]
     records.append(ImageRecord(Path("NOGIMBAL.JPG"), dataclasses.replace(shots[0].meta, gimbal_yaw_deg=None)))
     no_range = dataclasses.replace(shots[1].meta, lrf_distance_m=None)
     records.append(ImageRecord(Path("NORANGE.JPG"), no_range))
-    # a detection around the principal point of every shot: the laser gives its centre
     box = Detection("person", (camera.cx - 5, camera.cy - 20, camera.cx + 5, camera.cy + 2))
-    detections = {r.path.name: [box] for r in records}
+    return records, [box], shots
+
+
+def test_flight_table_lists_what_it_could_not_locate(exact_world: TwinWorld, tmp_path: Path) -> None:
+    world = exact_world
+    camera = world.profile.rgb_camera()
+    records, boxes, shots = _three_shots_and_two_flawed(world)
+    detections = {r.path.name: boxes for r in records}
     res = localise_flight(
         records,
         world.truth,
@@ -244,6 +253,36 @@ def test_flight_table_lists_what_it_could_not_locate(exact_world: TwinWorld, tmp
     assert row["ellipse_major_m"] == pytest.approx(2.4477 * np.sqrt(eig[1]), rel=1e-4)
     assert row["ellipse_minor_m"] == pytest.approx(2.4477 * np.sqrt(eig[0]), rel=1e-4)
     assert 0 <= row["ellipse_azimuth_deg"] < 180
+
+
+def test_each_image_s_targets_come_back_bit_for_bit_through_json(exact_world: TwinWorld) -> None:
+    """The fan-out unit: every image located alone, its record through strict JSON (as the
+    task cache stores it) and back, gives the flight's table to the bit, NaNs included."""
+    world = exact_world
+    camera = world.profile.rgb_camera()
+    records, boxes, _ = _three_shots_and_two_flawed(world)
+    common = {"surface": None, "params": LocaliseParams(), "lever_arm_m": LEVER, "dam": "twin", "epoch": "e"}
+    whole = localise_flight(
+        records, world.truth, detections={r.path.name: boxes for r in records},
+        intrinsics_for=lambda _m: camera, **common,
+    )  # fmt: skip
+    stored = [
+        json.loads(
+            json.dumps(
+                localise_image(r, world.truth, detections=boxes, intrinsics=camera, **common).record(),
+                allow_nan=False,
+            )
+        )
+        for r in records
+    ]
+    back = targets_table([ImageTargets.from_record(doc) for doc in stored], LocaliseParams().confidence)
+    assert len(whole.targets) == 3 and whole.targets["score"].isna().all()  # boxes without scores: NaN
+    pd.testing.assert_frame_equal(back.targets, whole.targets, check_exact=True)
+    assert (back.unlocated, back.images_used, back.no_range) == (
+        whole.unlocated,
+        whole.images_used,
+        whole.no_range,
+    )
 
 
 def test_yolo_labels_put_a_bad_file_aside(tmp_path: Path) -> None:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import math
 
 import numpy as np
@@ -77,6 +78,13 @@ def test_a_disc_placed_on_the_ground() -> None:
     assert r.outline.area == pytest.approx(r.area_m2, rel=0.05)
     assert r.outline.contains(r.outline.centroid)
     assert r.status == "alarm"
+    # the region as the per-image task stores it (strict JSON) and back: every value to the bit
+    back = PlacedRegion.from_record(json.loads(json.dumps(r.record(), allow_nan=False)))
+    assert back.outline.equals_exact(r.outline, tolerance=0.0) and back.centroid_px == r.centroid_px
+    assert back.centroid_m.tobytes() == r.centroid_m.tobytes()
+    assert [getattr(back, f) for f in ("area_m2", "dt_mean_k", "dt_min_k", "score", "status", "zone")] == [
+        getattr(r, f) for f in ("area_m2", "dt_mean_k", "dt_min_k", "score", "status", "zone")
+    ]
 
 
 def test_status_from_footprint_and_exclusions() -> None:
