@@ -19,7 +19,7 @@ from damwatch.params import IngestParams, SfmParams
 from damwatch.projection import Projection
 from damwatch.sfm.priors import sfm_inputs
 from damwatch.sfm.reconstruct import reconstruct
-from tasks.caching import RESULT_SERIALIZER, code_hash, content_cache_key, value_hash
+from tasks.caching import RESULT_SERIALIZER, cache_key_ignoring, code_hash, value_hash
 from tasks.retry import RETRY_TRANSIENT
 
 __all__ = ["ingest_task", "sfm_task", "sfm_workdir"]
@@ -54,17 +54,20 @@ def sfm_workdir(
 @task(
     **RETRY_TRANSIENT,
     name="sfm",
-    cache_key_fn=content_cache_key,
+    cache_key_fn=cache_key_ignoring("cache_root"),
     persist_result=True,
     result_serializer=RESULT_SERIALIZER,
 )
 def sfm_task(
     images: Path, projection_spec: Any, ingest: IngestParams, params: SfmParams, cache_root: str
 ) -> dict[str, Any]:
-    """Reconstruct the flight into a content-addressed folder; return where, and the prior offset.
+    """Reconstruct the flight into a content-addressed folder under ``cache_root``; return
+    where, and the prior offset.
 
-    ``cache_root`` is a string, not a path, so that the cache key holds its name, not the
-    contents the reconstructions themselves put there.
+    The cache key leaves ``cache_root`` out: the same flight, settings and code inspected
+    into another results folder on this machine take the reconstruction made for the first
+    while its folder exists (:func:`flows.sfm.sfm_flow` copies the model out of it, and
+    reconstructs into its own ``cache_root`` when the folder is gone).
     """
     table = read_cameras(images)
     lon = [r.meta.lon_deg for r in table.records if r.meta.lon_deg is not None]
