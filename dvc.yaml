@@ -94,9 +94,10 @@ stages:
       - data/models/kfold/kfold.json:
           cache: false
   train:
-    cmd: damwatch detect train --data data/detector/train --out data/models
+    cmd: damwatch detect train --data data/detector/train --val data/detector/val --out data/models
     deps:
       - data/detector/train
+      - data/detector/val
       - data/models/kfold/kfold.json
       - damwatch/detect/layers
       - damwatch/detect/models
@@ -129,7 +130,7 @@ stages:
       - data/models/metrics.csv:
           cache: false
           x: epoch
-          y: loss
+          y: [loss, val_map50]
   evaluate:
     cmd: damwatch detect evaluate --weights data/models/detector.safetensors --data data/detector/test
       --out data/models/evaluation.json

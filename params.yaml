@@ -218,13 +218,13 @@ trend:                      # seepage across epochs (damwatch/trend/series.py)
   min_relative_change: 0.15 # … and beyond this share of the earlier area
   area_floor_rel: 0.05      # relative sigma of one epoch's area its views cannot show
 
-detect:                     # pedestrian detector (issue 12); the shipped model's CPU budget
-  variant: dam              # yolov8 | yolov8-p2 | dam (ConvNeXt V2 + ODConv + P2 head)
+detect:                     # pedestrian detector (issues 12, 24); the shipped model's CPU budget
+  variant: yolov8           # yolov8 | yolov8-p2 | dam (ConvNeXt V2 + ODConv + P2 head); yolov8: the fastest on CPU
   scale: n                  # n | s
   box_loss: wiou3           # ciou | wiou3 (Wise-IoU v3)
-  imgsz: 128                # training input side, px, multiple of 32 (paper: 960 on a GPU)
-  epochs: 12                # (paper: 200)
-  batch: 8
+  imgsz: 320                # training input side and inference tile, px, multiple of 32 (paper: 960 on a GPU)
+  epochs: 30                # (paper: 200)
+  batch: 16
   lr0: 0.01                 # SGD (paper: 0.01, weight decay 0.0005)
   lrf: 0.01                 # final lr = lr0 · lrf (linear decay)
   momentum: 0.937
@@ -247,15 +247,18 @@ detect:                     # pedestrian detector (issue 12); the shipped model'
   hsv_s: 0.7
   hsv_v: 0.4
   seed: 0
-  data:                     # the twin's detector images (DVC stage detector_data)
-    images: 160             # training images (K-fold splits them)
+  data:                     # the twin's detector images (DVC stage detector_data): crops of flight captures
+    images: 1600            # training images (K-fold splits them)
     seed: 2024
-    test_images: 64         # held-out test set, from a seed no training image uses
+    val_images: 150         # scored after every epoch (the validation curve), another seed
+    val_seed: 77
+    test_images: 250        # held-out test set, from a seed no training or validation image uses
     test_seed: 9156
-    dam: case1              # case1 | case2 | all: the preset most images show
+    dam: all                # case1 | case2 | all: the preset most images show
   kfold:
     k: 5                    # folds (paper: 5); a scene's images share a fold
     seed: 0
+    epochs: 2               # each fold model's (null: detect.epochs); 2 cores cannot train 5 full models
   predict:                  # running the model on a flight
     weights: data/models/detector.safetensors   # relative: from here, else damwatch's folder
     conf_thres: 0.25

@@ -220,6 +220,8 @@ class SfmOutputs:
     """One pair per registered camera."""
     gcp_pairs = At("gcp_pairs.csv")
     """The GCPs with WGS-84 coordinates."""
+    gcp_boards = At("gcp_boards.csv")
+    """Where each GCP board was found in each image (:data:`damwatch.detect.boards.BOARD_COLUMNS`)."""
     transform = At("transform.json")
     """The UAV-coordinate-based fit."""
     transform_gcp = At("transform_gcp.json")
@@ -486,6 +488,7 @@ class DetectorData:
     DATA/labels/{train,val}/NNNNNN.txt   ``class cx cy w h`` per box, normalised
     DATA/data.yaml                       the Ultralytics dataset file
     DATA/meta.csv, boxes.csv             one row per image, per labelled person
+    DATA/boards.csv                      one row per GCP board seen (not labelled)
     DATA/summary.json                    counts and the person-size distribution
     """
 
@@ -496,6 +499,7 @@ class DetectorData:
     data_yaml = At("data.yaml")
     meta = At("meta.csv")
     boxes = At("boxes.csv")
+    boards = At("boards.csv")
     summary = At("summary.json")
 
     def images(self, split: str) -> Path:

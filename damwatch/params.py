@@ -900,22 +900,27 @@ class DetectorDataParams(_Section):
     ----------
     images, seed
         Training images (K-fold splits them) and the seed they are drawn from.
+    val_images, val_seed
+        Images scored after every training epoch (the validation curve), from a seed of
+        their own; they choose nothing (the last epoch's weights are kept).
     test_images, test_seed
-        The held-out test set, from a seed no training image uses.
+        The held-out test set, from a seed no training or validation image uses.
     dam
         The preset most images show (``case1``, ``case2`` or ``all``).
     """
 
-    images: int = Field(160, ge=2, le=100000)
+    images: int = Field(1600, ge=2, le=100000)
     seed: int = Field(2024, ge=0)
-    test_images: int = Field(64, ge=1, le=100000)
+    val_images: int = Field(150, ge=1, le=100000)
+    val_seed: int = Field(77, ge=0)
+    test_images: int = Field(250, ge=1, le=100000)
     test_seed: int = Field(9156, ge=0)
-    dam: Literal["case1", "case2", "all"] = "case1"
+    dam: Literal["case1", "case2", "all"] = "all"
 
     @model_validator(mode="after")
     def _seeds_differ(self) -> Self:
-        if self.seed == self.test_seed:
-            raise ValueError("test_seed must differ from seed (the test set must be unseen)")
+        if len({self.seed, self.val_seed, self.test_seed}) < 3:
+            raise ValueError("seed, val_seed and test_seed must differ (validation and test images unseen)")
         return self
 
 
@@ -928,10 +933,14 @@ class KFoldParams(_Section):
         Folds; images of one source scene always share a fold.
     seed
         Of the order in which equal-sized scenes are dealt to folds.
+    epochs
+        Each fold model's epochs; ``null``: the shipped model's (``detect.epochs``). Fewer
+        cost k times less: a cheaper estimate of the spread, of a shorter recipe.
     """
 
     k: int = Field(5, ge=2, le=20)
     seed: int = Field(0, ge=0)
+    epochs: int | None = Field(2, ge=1, le=1000)
 
 
 class PredictParams(_Section):
@@ -1017,12 +1026,12 @@ class DetectParams(_Section):
         (:class:`DetectorDataParams`, :class:`KFoldParams`, :class:`PredictParams`).
     """
 
-    variant: Literal["yolov8", "yolov8-p2", "dam"] = "dam"
+    variant: Literal["yolov8", "yolov8-p2", "dam"] = "yolov8"
     scale: Literal["n", "s"] = "n"
     box_loss: Literal["ciou", "wiou3"] = "wiou3"
-    imgsz: int = Field(128, ge=32, le=4096, multiple_of=32)
-    epochs: int = Field(12, ge=1, le=1000)
-    batch: int = Field(8, ge=1, le=512)
+    imgsz: int = Field(320, ge=32, le=4096, multiple_of=32)
+    epochs: int = Field(30, ge=1, le=1000)
+    batch: int = Field(16, ge=1, le=512)
     lr0: float = Field(0.01, gt=0, le=1)
     lrf: float = Field(0.01, gt=0, le=1)
     momentum: float = Field(0.937, ge=0, lt=1)
@@ -1050,6 +1059,10 @@ class DetectParams(_Section):
     predict: PredictParams = PredictParams()
 
     TRAINING_FIELDS: ClassVar[tuple[str, ...]] = ()  # filled below: what decides the weights
+
+    def kfold_training(self) -> dict[str, Any]:
+        """:meth:`training` with the fold models' own epochs where ``kfold.epochs`` sets them."""
+        return self.training() | ({"epochs": self.kfold.epochs} if self.kfold.epochs else {})
 
     def training(self) -> dict[str, Any]:
         """The values that decide the trained weights (not the data, folds or inference)."""

@@ -722,21 +722,27 @@ def _existing(paths: list[Path], what: str) -> list[Path]:
 
 @detect_app.command("data")
 def detect_data(
-    out: Annotated[Path, typer.Option("--out", help="Folder: OUT/train and OUT/test.")],
+    out: Annotated[Path, typer.Option("--out", help="Folder: OUT/train, OUT/val and OUT/test.")],
     params_file: ParamsOpt = None,
     verbose: VerboseOpt = False,
 ) -> None:
-    """Render the twin's detector dataset: training images and a test set from another seed."""
+    """Render the twin's detector dataset: training images, and validation and test sets from other seeds."""
     from damwatch.synth.detector import write_detector_dataset
 
     params = _params(params_file)
     d, size = params.detect.data, params.detect.imgsz
     with _long_run(None, verbose, prefect=False):
-        train = write_detector_dataset(out / "train", n_images=d.images, imgsz=size, seed=d.seed, dam=d.dam)
-        test = write_detector_dataset(
-            out / "test", n_images=d.test_images, imgsz=size, seed=d.test_seed, dam=d.dam, val_fraction=0.0
-        )
-    for name, s in (("train", train), ("test", test)):
+        made = {
+            name: write_detector_dataset(
+                out / name, n_images=n, imgsz=size, seed=seed, dam=d.dam, val_fraction=vf
+            )
+            for name, n, seed, vf in (
+                ("train", d.images, d.seed, 0.2),
+                ("val", d.val_images, d.val_seed, 0.0),
+                ("test", d.test_images, d.test_seed, 0.0),
+            )
+        }
+    for name, s in made.items():
         typer.echo(
             f"{name}: {s['n_images']} images of {size} px, {s['people_labelled']} people, "
             f"{s['seconds_total']:.0f} s → {out / name}"
@@ -783,6 +789,12 @@ def detect_train(
     ],
     params_file: ParamsOpt = None,
     verbose: VerboseOpt = False,
+    val: Annotated[
+        list[Path] | None,
+        typer.Option(
+            "--val", help="Dataset scored after every epoch (the validation curve); repeat to combine."
+        ),
+    ] = None,
 ) -> None:
     """Train the detector (detect.variant, scale, box_loss, imgsz, epochs …) on every image.
 
@@ -794,7 +806,7 @@ def detect_train(
     params = _params(params_file)
     models = DetectorModels(out)
     with _long_run(models.log, verbose):
-        res = train_flow(_existing(data, "--data"), out, params)
+        res = train_flow(_existing(data, "--data"), out, params, val=_existing(val or [], "--val") or None)
     typer.echo(
         f"{params.detect.variant}-{params.detect.scale} ({params.detect.box_loss}) on "
         f"{res['n_images']} images, {res['epochs']} epochs, final loss {res['final_loss']:.3f} "

@@ -192,7 +192,7 @@ def _detection_lines(out: DemoOutputs, run: EpochRun, stage: dict[str, Any]) -> 
     """What the detector found on the first flight, against the twin's true people."""
     if stage["status"] != "done":
         return [f"people: detector {_not_done(stage)}"]
-    from damwatch.detect.score import match_flight, recall_by_size
+    from damwatch.detect.score import HEIGHT_BANDS_PX, match_flight, recall_by_size
     from damwatch.ingest.cameras import read_cameras
 
     epoch = out.twin.epoch(run.path.name)
@@ -201,12 +201,16 @@ def _detection_lines(out: DemoOutputs, run: EpochRun, stage: dict[str, Any]) -> 
     }
     truth = pd.read_csv(out.twin.truth.boxes)
     m = match_flight(run.detect.labels, truth[truth["epoch"] == epoch.id], sizes)
-    bands = recall_by_size(m.boxes)
-    by_size = ", ".join(f"{k} {v['recall']:.2f} of {v['boxes']}" for k, v in bands.items() if v["boxes"])
+    bands = recall_by_size(m.boxes, HEIGHT_BANDS_PX, "height_px")
+    by_size = ", ".join(
+        f"{k.replace('_', ' ')} px {v['recall']:.2f} of {v['boxes']}" for k, v in bands.items() if v["boxes"]
+    )
+    precision = f"{len(m.owner) / m.detections:.2f}" if m.detections else "-"
     return [
         f"people: the detector ({stage['model']}, {stage['seconds_per_image']:.1f} s an image) found "
-        f"{stage['detections']}; {len(m.owner)} of the {len(m.boxes)} true boxes at IoU 0.5 "
-        f"(recall by size: {by_size or 'no people'})",
+        f"{stage['detections']}: {len(m.owner)} of the {len(m.boxes)} true boxes at IoU 0.5, precision "
+        f"{precision}; {stage.get('on_gcp_boards', 0)} on GCP boards",
+        f"  recall by person height: {by_size or 'no people'}",
     ]
 
 

@@ -31,6 +31,7 @@ from prefect import flow, unmapped
 from damwatch import store
 from damwatch.atomic import atomic_file, write_json_atomic
 from damwatch.dataset import DetectorModels, DetectOutputs
+from damwatch.detect.boards import detections_on_boards, read_board_sightings
 from damwatch.detect.data import IMAGE_SUFFIXES, assign_folds, write_folds
 from damwatch.detect.kfold import fold_indices, image_keys, summarise_folds
 from damwatch.detect.output import detections_frame, write_yolo_predictions
@@ -68,6 +69,7 @@ def detect_flow(
     tables: Path | None = None,
     weights: Path | None = None,
     dask: str | None = None,
+    boards: Path | None = None,
 ) -> dict[str, Any]:
     """Detect people in every image of ``images``; record them in ``out`` and the tables.
 
@@ -82,13 +84,17 @@ def detect_flow(
         Run the per-image tasks on Dask workers: a scheduler's address, or ``local`` for
         a two-worker cluster on this machine (:func:`flows.runners.task_runner`);
         ``None``: threads here.
+    boards
+        Where the registration stage found the GCP boards (``gcp_boards.csv`` of the sfm
+        flow): the detections on them are listed (:mod:`damwatch.detect.boards`).
 
     Returns
     -------
     dict
         ``labels`` (the YOLO files with scores, for ``localise``), ``detections`` (count),
         ``images``, ``skipped`` (image → reason), ``model``, ``seconds_per_image``,
-        ``cached`` (how many images' results came from the task cache).
+        ``cached`` (how many images' results came from the task cache), and with
+        ``boards`` ``on_gcp_boards`` (``image, line, gcp, score`` per detection on one).
     """
     p = params or Params()
     outputs = DetectOutputs(out)
@@ -114,10 +120,12 @@ def detect_flow(
     for name, d in dets.items():
         write_yolo_predictions(outputs.labels / f"{Path(name).stem}.txt", d, *sizes[name])
     skipped = {r["image"]: r["error"] for r in found if "error" in r}
+    extra: dict[str, Any] = {"epoch": epoch, "task_runner": dask or "threads", "cached": gathered.cached}
+    if boards is not None:
+        extra["on_gcp_boards"] = detections_on_boards(dets, read_board_sightings(boards))
     rows, summary = record_detections(
-        outputs, dets, sizes, skipped, path, seconds, p.detect.predict, p.provenance(),
-        extra={"epoch": epoch, "task_runner": dask or "threads", "cached": gathered.cached},
-    )  # fmt: skip
+        outputs, dets, sizes, skipped, path, seconds, p.detect.predict, p.provenance(), extra=extra
+    )
     store.append(
         tables or out / "tables",
         "detections",
@@ -202,12 +210,13 @@ def kfold_flow(
     dataset = read_dataset(data)
     keys = image_keys([i.image for i in dataset.items], data)
     k, seed = p.detect.kfold.k, p.detect.kfold.seed
+    training = p.detect.kfold_training()
     folds = assign_folds(dataset.groups, k, seed)
     write_folds(models.folds, keys, dataset.groups, folds, k, seed)
     fold_indices(folds, k)  # every fold has images
     rows = []
     for fold in range(k):
-        res = train_task(list(data), models.folds, fold, p.detect.training(), str(cache))
+        res = train_task(list(data), models.folds, fold, training, str(cache))
         rows.append(
             {"fold": fold, "n_train": res["n_train"], "n_validate": res["n_validate"]} | res["validation"]
         )
@@ -217,7 +226,7 @@ def kfold_flow(
         "images": len(dataset.items),
         "groups": len(set(dataset.groups)),
         "skipped": [{"file": str(f), "reason": r} for f, r in dataset.skipped],
-        "training": p.detect.training(),
+        "training": training,
         "folds": rows,
         "summary": summarise_folds(rows),
     } | p.provenance()
@@ -227,22 +236,28 @@ def kfold_flow(
 
 @flow(name="detector-train", persist_result=False)
 def train_flow(
-    data: list[Path], out: Path, params: Params | None = None, cache_root: Path | None = None
+    data: list[Path],
+    out: Path,
+    params: Params | None = None,
+    cache_root: Path | None = None,
+    val: list[Path] | None = None,
 ) -> dict[str, Any]:
-    """Train the model to use on every image of ``data``; copy it into ``out``.
+    """Train the model to use on every image of ``data``; copy it into ``out``. ``val``:
+    datasets scored after every epoch (the validation curve; they choose nothing).
 
     The sidecar gains ``kfold`` (the cross-validation's mean ± std, when
-    ``out/kfold/kfold.json`` was made from the same training values) and the params
+    ``out/kfold/kfold.json`` was made from the same training values, the folds' own
+    ``kfold.epochs`` aside) and the params
     file's name.
     """
     p = params or Params()
     models = DetectorModels(out)
     cache = cache_root or out / ".cache"
-    res = train_task(list(data), None, None, p.detect.training(), str(cache))
+    res = train_task(list(data), None, None, p.detect.training(), str(cache), list(val) if val else None)
     side = read_sidecar(res["weights"])
     if models.kfold.is_file():
         cv = json.loads(models.kfold.read_text(encoding="utf-8"))
-        if cv.get("training") == p.detect.training():
+        if cv.get("training") == p.detect.kfold_training():
             side["kfold"] = {"k": cv["k"], "summary": cv["summary"]}
     side["params_file"] = p.source
     side.pop("format", None)

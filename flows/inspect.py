@@ -177,11 +177,13 @@ def inspect_flow(
         stages,
         "detect",
         lambda: detect_flow(
-            flight.images(), run.detect.path, p, dam=cfg.name, epoch=epoch, tables=dam.tables, dask=dask
+            flight.images(), run.detect.path, p, dam=cfg.name, epoch=epoch, tables=dam.tables, dask=dask,
+            boards=run.sfm.gcp_boards if run.sfm.gcp_boards.is_file() else None,
         ),
     )  # fmt: skip
     if detected is not None:
         stages["detect"] |= {k: detected[k] for k in ("model", "images", "detections", "seconds_per_image")}
+        stages["detect"]["on_gcp_boards"] = len(detected.get("on_gcp_boards", []))
         if not detected["images"]:  # a stage that read nothing failed
             stages["detect"] |= {
                 "status": "failed",

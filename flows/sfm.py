@@ -18,6 +18,7 @@ from prefect import flow
 from damwatch.atomic import write_json_atomic
 from damwatch.damconfig import load_dam_config
 from damwatch.dataset import EpochData, SfmOutputs
+from damwatch.detect.boards import write_board_sightings
 from damwatch.errors import DamwatchError
 from damwatch.ingest.cameras import write_cameras_csv
 from damwatch.params import Params
@@ -118,6 +119,7 @@ def sfm_flow(
             pixel_origin=reg.odm_pixel_origin,
             max_distance_m=reg.max_gcp_distance_m,
         )
+    write_board_sightings(((b.gcp, b.image, b.u_px, b.v_px) for b in observations), o.gcp_boards)
     geo = georeference_task(workdir, table, projection, control, observations, p.ingest, p.sfm)
     doc = geo.to_dict(prior_offset_m=np.asarray(sfm["offset_m"])) | p.provenance()
     result: dict[str, Any] = {

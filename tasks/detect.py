@@ -99,10 +99,17 @@ def detect_task(image: Path, weights: Path, params: PredictParams) -> dict[str, 
     result_serializer=RESULT_SERIALIZER,
 )
 def train_task(
-    data: list[Path], folds_file: Path | None, fold: int | None, training: dict[str, Any], cache_root: str
+    data: list[Path],
+    folds_file: Path | None,
+    fold: int | None,
+    training: dict[str, Any],
+    cache_root: str,
+    val: list[Path] | None = None,
 ) -> dict[str, Any]:
     """Train one model: on every image of ``data``, or (``fold`` given) on the images the
-    saved assignment ``folds_file`` puts in other folds, scored on fold ``fold``'s.
+    saved assignment ``folds_file`` puts in other folds, scored on fold ``fold``'s. With
+    ``val`` (datasets), the weights are scored on them after every epoch (the validation
+    curve in ``metrics.csv``).
 
     The key holds the datasets' and the assignment's contents, the fold, the training
     values (:meth:`DetectParams.training`) and this module's code; a killed run resumes
@@ -132,7 +139,7 @@ def train_task(
         train_items = [i for i, k in zip(dataset.items, keys, strict=True) if fold_of[k] != fold]
         val_items = [i for i, k in zip(dataset.items, keys, strict=True) if fold_of[k] == fold]
     label = "all" if fold is None else f"fold{fold}"
-    inputs = {"data": data, "folds_file": folds_file, "fold": fold, "training": training}
+    inputs = {"data": data, "folds_file": folds_file, "fold": fold, "training": training, "val": val}
     workdir = detect_workdir(Path(cache_root), f"train-{label}", inputs)
     resume = (workdir / "last.safetensors").is_file() and (workdir / "last.json").is_file()
     result = fit_detector(
@@ -143,6 +150,7 @@ def train_task(
         resume=resume,
         extra={"fold": fold},
         stage=f"train {label}",
+        val_items=read_dataset(val).items if val else (),
     )
     validation = None
     if val_items:

@@ -267,3 +267,40 @@ def test_a_flight_s_detections_matched_to_known_people(tmp_path: Path) -> None:
     assert bands["tiny"] == {"boxes": 2, "recall": 0.5, "centre_recall": 1.0}
     assert bands["large"] == {"boxes": 1, "recall": 0.0, "centre_recall": 0.0}
     assert bands["small"]["boxes"] == 0 and bands["small"]["recall"] is None
+    from damwatch.detect.score import HEIGHT_BANDS_PX
+
+    tall = recall_by_size(m.boxes, HEIGHT_BANDS_PX, "height_px")  # heights 20, 4, 40
+    assert tall["below_8"] == {"boxes": 1, "recall": 0.0, "centre_recall": 1.0}
+    assert tall["16_to_32"]["recall"] == 1.0 and tall["from_32"]["boxes"] == 1
+    assert tall["8_to_16"] == {"boxes": 0, "recall": None, "centre_recall": None}
+
+
+def test_a_detection_is_on_what_its_box_covers() -> None:
+    from damwatch.detect.boards import covering
+
+    boxes = np.array([[10.0, 10.0, 20.0, 30.0], [50.0, 50.0, 52.0, 52.0]])
+    points = np.array([[15.0, 20.0], [21.5, 31.0], [23.0, 20.0], [60.0, 60.0]])
+    got = covering(boxes, points, margin_px=2.0)
+    assert got.tolist() == [[True, True, False, False], [False, False, False, False]]
+    assert covering(boxes, points, margin_px=0.0)[0].tolist() == [True, False, False, False]
+    assert covering(np.zeros((0, 4)), points).shape == (0, 4)
+    assert covering(boxes, np.zeros((0, 2))).shape == (2, 0)
+
+
+def test_detections_on_the_gcp_boards_are_listed(tmp_path: Path) -> None:
+    from damwatch.detect.boards import detections_on_boards, read_board_sightings, write_board_sightings
+    from damwatch.errors import InputFileError
+
+    path = tmp_path / "gcp_boards.csv"
+    write_board_sightings([("GCP01", "A.JPG", 15.0, 20.0), ("GCP02", "A.JPG", 80.0, 80.0)], path)
+    boards = read_board_sightings(path)
+    assert boards == {"A.JPG": [("GCP01", 15.0, 20.0), ("GCP02", 80.0, 80.0)]}
+    dets = {
+        "A.JPG": torch.tensor([[0.0, 0.0, 5.0, 5.0, 0.9, 0.0], [10.0, 10.0, 20.0, 30.0, 0.6, 0.0]]),
+        "B.JPG": torch.tensor([[10.0, 10.0, 20.0, 30.0, 0.8, 0.0]]),  # no board known in B
+    }
+    assert detections_on_boards(dets, boards) == [{"image": "A.JPG", "line": 2, "gcp": "GCP01", "score": 0.6}]
+    assert detections_on_boards({"A.JPG": torch.zeros(0, 6)}, boards) == []
+    (tmp_path / "bad.csv").write_text("gcp,image,u\nGCP01,A.JPG,3\n")
+    with pytest.raises(InputFileError, match=r"bad\.csv: no column u_px, v_px"):
+        read_board_sightings(tmp_path / "bad.csv")

@@ -69,8 +69,8 @@ def _tiny_detector(params: Path) -> None:
     doc = yaml.safe_load(params.read_text())
     d = doc["detect"]
     d.update(imgsz=64, epochs=1, batch=4, variant="yolov8")
-    d["data"].update(images=8, test_images=3)
-    d["kfold"].update(k=2)
+    d["data"].update(images=8, val_images=3, test_images=3)
+    d["kfold"].update(k=2, epochs=1)
     params.write_text(yaml.safe_dump(doc, sort_keys=False))
 
 

@@ -38,7 +38,7 @@ def data(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 
 def _params(tmp: Path) -> Params:
-    detect = DetectParams(variant="yolov8", imgsz=64, epochs=1, batch=4, kfold={"k": 2})  # type: ignore[arg-type]
+    detect = DetectParams(variant="yolov8", imgsz=64, epochs=1, batch=4, kfold={"k": 2, "epochs": 1})  # type: ignore[arg-type]
     return Params(detect=detect)
 
 
@@ -76,6 +76,32 @@ def test_kfold_then_train(data: Path, tmp_path: Path) -> None:
 
     cached, shipped = read_tensors(state.result()["weights"]), read_tensors(models.weights)
     assert cached.keys() == shipped.keys() and all(torch.equal(cached[k], shipped[k]) for k in cached)
+
+
+def test_training_with_a_validation_set_logs_its_curve(data: Path, tmp_path: Path) -> None:
+    """``--val`` scores the EMA weights after every epoch: the curve DVC plots; the weights
+    are the same as without it (validation chooses nothing)."""
+    import pandas as pd
+
+    from flows.detect import train_flow
+
+    params = _params(tmp_path)
+    params = params.model_copy(update={"detect": params.detect.model_copy(update={"epochs": 2})})
+    models = DetectorModels(tmp_path / "models")
+    train_flow([data / "train"], models.path, params, val=[data / "test"])
+    curve = pd.read_csv(models.metrics_csv)
+    assert list(curve["epoch"]) == [1, 2]
+    for col in ("val_map50", "val_map50_95", "val_precision", "val_recall"):
+        assert curve[col].between(0, 1).all(), col
+    assert (curve["val_map50"] >= curve["val_map50_95"]).all()
+
+    from damwatch.detect.weights import read_tensors
+
+    blind = DetectorModels(tmp_path / "blind")
+    train_flow([data / "train"], blind.path, params)
+    a, b = read_tensors(models.weights), read_tensors(blind.weights)
+    assert a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a)
+    assert "val_map50" not in pd.read_csv(blind.metrics_csv)
 
 
 def test_ablation_compares_configurations_on_one_test_set(data: Path, tmp_path: Path) -> None:

@@ -73,6 +73,9 @@ def test_every_stage_runs_and_the_tables_hold_the_flight(tiny_twin: Path, inspec
     assert stages["detect"]["model"] == model_hash(resolve_weights(Params().detect.predict.weights))
     found = store.read(dam.tables, "detections", dam=dam.dam)
     assert len(found) == stages["detect"]["detections"] and set(found["epoch"]) <= {EPOCH}
+    on_boards = json.loads(run.detect.summary.read_text())["on_gcp_boards"]  # the registration's boards
+    assert stages["detect"]["on_gcp_boards"] == len(on_boards)
+    assert all(set(h) == {"image", "line", "gcp", "score"} for h in on_boards)
     located = json.loads(run.localise.summary.read_text())
     assert located["labels"] == str(run.detect.labels)  # what the detector found, placed
     assert stages["thermal"]["anomalies"] >= 1

@@ -69,6 +69,13 @@ def test_sfm_flow_registers_exactly_and_lists_bad_images(flawed_twin: Path, tmp_
     for name in ("transform.json", "transform_gcp.json", "cloud_local.ply", "cameras.csv"):
         assert (out / name).is_file(), name
     assert (out / "sfm" / "sparse" / "0").is_dir()
+    # the boards the registration found, by image: what the detector must not take for people
+    from damwatch.detect.boards import read_board_sightings
+
+    boards = read_board_sightings(out / "gcp_boards.csv")
+    listed = {(ln.split()[6], ln.split()[5]) for ln in (epoch / "gcp_list.txt").read_text().splitlines()[1:]}
+    seen = {(g, image) for image, rows in boards.items() for g, _, _ in rows}
+    assert len(seen) >= 10 and seen <= listed  # the odm observations: the twin's own list
 
     again = sfm_flow(epoch, flawed_twin / "dam.yaml", out, params)
     assert again["sfm_cached"] is True and again["transform_cached"] is True

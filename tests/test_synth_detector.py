@@ -14,7 +14,8 @@ import yaml
 
 from damwatch.camera import Intrinsics, Pose, project
 from damwatch.synth.detector import (
-    HEIGHT_RANGE_M,
+    CAPTURE_MIX,
+    HIGH_HEIGHT_M,
     ZOOM_FOCALS_MM,
     DetectorDatasetError,
     build_detector_world,
@@ -178,21 +179,42 @@ def test_views_and_people_vary(dataset: tuple[Path, dict[str, Any]]) -> None:
     assert summary["images_without_people"] == empty
     assert {r["dam"] for r in meta} == {"case1", "case2"}
     assert {r["camera"] for r in meta} == {"wide", "zoom"}
+    assert {r["capture"] for r in meta} == set(CAPTURE_MIX)
     pitch = [float(r["pitch_deg"]) for r in meta]
-    assert -90 <= min(pitch) < -80 and -40 < max(pitch) <= -30
+    assert -90 <= min(pitch) < -87 and -35 < max(pitch) <= -25  # nadir grid to the laser shots' 25° elevation
     above = [float(r["height_above_ground_m"]) for r in meta]
-    assert HEIGHT_RANGE_M[0] - 6 <= min(above) < 30 and 100 < max(above) <= HEIGHT_RANGE_M[1] + 6
+    # the high grid flies up to 150 m above the crest, which stands up to 21 m above the ground under it
+    assert 10 <= min(above) < 30 and 100 < max(above) <= HIGH_HEIGHT_M[1] + 25
     sun = [float(r["sun_elevation_deg"]) for r in meta]
     assert min(sun) >= 20 and max(sun) <= 75 and max(sun) - min(sun) > 30
     for r in meta:
         if r["camera"] == "zoom":
             assert 6.83 <= float(r["focal_mm"]) <= 119.9
         else:
-            assert float(r["focal_mm"]) == 4.5 and float(r["scale"]) <= 1
+            assert float(r["focal_mm"]) == 4.5 and float(r["scale"]) in (0.25, 0.5, 1.0)
     assert any(float(r["focal_mm"]) in ZOOM_FOCALS_MM for r in meta if r["camera"] == "zoom")
     assert sum(int(r["n_distractors"]) > 0 for r in meta) >= 0.5 * N_IMAGES
     assert max(int(r["n_people_placed"]) for r in meta) >= 10
     assert summary["people_partly_hidden"] >= 3
+
+
+def test_gcp_boards_show_as_unlabelled_look_alikes(dataset: tuple[Path, dict[str, Any]]) -> None:
+    """Every image has the crest's boards; those in view are listed with boxes inside the
+    crop, the aim of about a third of the captures, and never labelled as people."""
+    out, summary = dataset
+    meta = {r["image"]: r for r in _rows(out / "meta.csv")}
+    boards = _rows(out / "boards.csv")
+    assert summary["gcp_boards_seen"] == len(boards) >= 5
+    assert summary["images_with_gcp_boards"] == len({b["image"] for b in boards}) >= 4
+    for b in boards:
+        x0, y0, x1, y1 = (int(b[k]) for k in ("x_min", "y_min", "x_max", "y_max"))
+        assert 0 <= x0 < x1 <= IMGSZ and 0 <= y0 < y1 <= IMGSZ
+        assert b["gcp"].startswith("GCP") and b["split"] == meta[b["image"]]["split"]
+    assert {float(r["gcp_board_m"]) for r in meta.values()} <= {0.8, 1.2, 2.0}
+    aimed = [r for r in meta.values() if r["aimed_at_board"] == "1"]
+    assert 0.1 * N_IMAGES <= len(aimed) <= 0.6 * N_IMAGES
+    # a board aimed at is in view in most of those images (the crop is cut round it in 70 %)
+    assert sum(int(r["gcp_boards_seen"]) > 0 for r in aimed) >= 0.4 * len(aimed)
 
 
 # ---------------------------------------------------------------------- determinism

@@ -10,15 +10,22 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import torch
+from torch import nn
 
 from damwatch.detect.data import LabelledImage, load_sample
+from damwatch.detect.metrics import evaluate
 from damwatch.detect.model import build_model
+from damwatch.detect.predict import ModelPredictor
 from damwatch.detect.train import TrainResult, train
 from damwatch.errors import ConfigError
 from damwatch.params import DetectParams
 from damwatch.progress import advance
 
-__all__ = ["dataset_hash", "fit_detector", "training_hash"]
+__all__ = ["dataset_hash", "fit_detector", "training_hash", "validation_scorer"]
+
+VAL_CONF = 0.001
+"""Score threshold of the per-epoch validation: the whole PR curve."""
 
 
 def dataset_hash(items: Sequence[LabelledImage]) -> str:
@@ -47,6 +54,8 @@ def fit_detector(
     extra: Mapping[str, Any] | None = None,
     on_epoch: Callable[[dict[str, float]], None] | None = None,
     stage: str = "train",
+    val_items: Sequence[LabelledImage] = (),
+    iou_thres: float = 0.7,
 ) -> TrainResult:
     """Train ``params.variant``/``params.scale`` from its seeded initial weights on ``items``
     letterboxed to ``params.imgsz``; the weights land in ``out_dir`` (see
@@ -55,6 +64,8 @@ def fit_detector(
     The sidecar records ``names``, ``data_sha256`` (:func:`dataset_hash`),
     ``training_sha256`` (:func:`training_hash`), ``n_images``, ``n_boxes`` and ``extra``.
     Each finished epoch advances the progress of ``stage`` (:mod:`damwatch.progress`).
+    With ``val_items``, the EMA weights are scored on them after every epoch
+    (:func:`validation_scorer`, NMS at ``iou_thres``): the validation curve.
 
     Raises
     ------
@@ -92,4 +103,30 @@ def fit_detector(
         stop_after_epochs=stop_after_epochs,
         sidecar_extra=side,
         on_epoch=epoch_done,
+        validate=validation_scorer([load_sample(i, params.imgsz) for i in val_items], iou_thres)
+        if val_items
+        else None,
     )
+
+
+def validation_scorer(
+    samples: Sequence[tuple[torch.Tensor, torch.Tensor]], iou_thres: float = 0.7, batch: int = 32
+) -> Callable[[nn.Module], dict[str, float]]:
+    """A scorer of a model on letterboxed ``(image (3, S, S), boxes (n, 5) class, x0, y0, x1,
+    y1 px)`` samples: ``val_map50``, ``val_map50_95``, ``val_precision``, ``val_recall``
+    (at the F1-best threshold), from the model's predictions at :data:`VAL_CONF`."""
+
+    def score(model: nn.Module) -> dict[str, float]:
+        predictor = ModelPredictor(model, VAL_CONF, iou_thres)  # type: ignore[arg-type]
+        preds: list[torch.Tensor] = []
+        for i in range(0, len(samples), batch):
+            preds += predictor(torch.stack([img for img, _ in samples[i : i + batch]]))
+        r = evaluate(preds, [boxes for _, boxes in samples])
+        return {
+            "val_map50": r.map50,
+            "val_map50_95": r.map50_95,
+            "val_precision": r.precision,
+            "val_recall": r.recall,
+        }
+
+    return score

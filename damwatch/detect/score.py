@@ -22,10 +22,18 @@ import torch
 from damwatch.detect.boxes import box_iou
 from damwatch.localise.detections import read_yolo_labels
 
-__all__ = ["SIZE_BANDS_PX", "FlightMatch", "match_flight", "recall_by_size"]
+__all__ = ["HEIGHT_BANDS_PX", "SIZE_BANDS_PX", "FlightMatch", "match_flight", "recall_by_size"]
 
 SIZE_BANDS_PX = {"tiny": (0.0, 16.0), "small": (16.0, 32.0), "large": (32.0, float("inf"))}
 """``sqrt(w · h)`` pixel bands (as :data:`damwatch.detect.metrics.SIZE_BANDS`)."""
+
+HEIGHT_BANDS_PX = {
+    "below_8": (0.0, 8.0),
+    "8_to_16": (8.0, 16.0),
+    "16_to_32": (16.0, 32.0),
+    "from_32": (32.0, float("inf")),
+}
+"""Box-height bands, pixels: a person under 8 px tall is hardly a person to anyone."""
 
 
 @dataclass(frozen=True)
@@ -36,8 +44,9 @@ class FlightMatch:
         Detection target id (``<image>#<line>``, lines from 1) → true person id, for the
         detections matched at IoU ≥ ``iou``.
     boxes
-        One row per true box: ``image``, ``id``, ``size_px``, ``found`` (matched at IoU ≥
-        ``iou``), ``centre_hit`` (some detection's centre within ``margin_px`` of the box).
+        One row per true box: ``image``, ``id``, ``size_px`` (``sqrt(w · h)``),
+        ``height_px``, ``found`` (matched at IoU ≥ ``iou``), ``centre_hit`` (some
+        detection's centre within ``margin_px`` of the box).
     detections
         Detections read, in all.
     """
@@ -98,21 +107,27 @@ def match_flight(
                     "image": image,
                     "id": person,
                     "size_px": float(np.sqrt(w * h)),
+                    "height_px": float(h),
                     "found": best_k is not None,
                     "centre_hit": hit,
                 }
             )
     return FlightMatch(
-        owner, pd.DataFrame(rows, columns=["image", "id", "size_px", "found", "centre_hit"]), n_det
+        owner,
+        pd.DataFrame(rows, columns=["image", "id", "size_px", "height_px", "found", "centre_hit"]),
+        n_det,
     )
 
 
-def recall_by_size(boxes: pd.DataFrame) -> dict[str, dict[str, Any]]:
-    """Per :data:`SIZE_BANDS_PX` band: ``boxes``, ``recall`` (IoU-matched share) and
+def recall_by_size(
+    boxes: pd.DataFrame, bands: Mapping[str, tuple[float, float]] = SIZE_BANDS_PX, column: str = "size_px"
+) -> dict[str, dict[str, Any]]:
+    """Per band of ``column`` (``[lo, hi)`` pixels; :data:`SIZE_BANDS_PX` of ``size_px``, or
+    :data:`HEIGHT_BANDS_PX` of ``height_px``): ``boxes``, ``recall`` (IoU-matched share) and
     ``centre_recall`` (``None`` where the band is empty)."""
     out: dict[str, dict[str, Any]] = {}
-    for name, (lo, hi) in SIZE_BANDS_PX.items():
-        band = boxes[(boxes["size_px"] >= lo) & (boxes["size_px"] < hi)]
+    for name, (lo, hi) in bands.items():
+        band = boxes[(boxes[column] >= lo) & (boxes[column] < hi)]
         n = len(band)
         out[name] = {
             "boxes": n,

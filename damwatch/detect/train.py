@@ -149,6 +149,7 @@ def train(
     sidecar_extra: dict[str, Any] | None = None,
     on_epoch: Callable[[dict[str, float]], None] | None = None,
     device: str | None = None,
+    validate: Callable[[nn.Module], dict[str, float]] | None = None,
 ) -> TrainResult:
     """Train ``model`` in place on ``data`` for ``params.epochs`` epochs.
 
@@ -167,6 +168,10 @@ def train(
         Merged into every sidecar (e.g. data and params hashes).
     on_epoch
         Called with each epoch's history row.
+    validate
+        Scores the EMA weights after every epoch (e.g. mAP50 on held-out images); its
+        values join that epoch's row of the history and ``metrics.csv``. It chooses
+        nothing: the weights kept are the last epoch's.
     device
         ``cpu``, ``cuda`` …; ``None``: the first GPU when there is one, else the CPU. On
         a GPU the forward pass and loss run in float16 autocast with a gradient scaler
@@ -273,6 +278,8 @@ def train(
         mean = (sums / nb).tolist()
         row = {"epoch": float(epoch + 1), "box": mean[0], "cls": mean[1], "dfl": mean[2], "loss": sum(mean)}
         row["lr"] = float(opt.param_groups[0]["lr"])
+        if validate is not None:
+            row |= validate(ema.module)
         history.append(row)
         scaled = {"grad_scaler": scaler.state_dict()} if amp else {}
         _save(ckpt, ident | (sidecar_extra or {}) | scaled, epoch + 1, history, model, ema, opt, crit)

@@ -62,6 +62,7 @@ from numpy.typing import NDArray
 from damwatch.atomic import write_json_atomic
 from damwatch.camera import Intrinsics, Pose, h20t_wide, h20t_zoom, pixel_rays, project
 from damwatch.dataset import DetectorData
+from damwatch.synth.flight import aim as aim_angles
 from damwatch.synth.layout import ZONES, standing_height, zone_box
 from damwatch.synth.markers import GcpMarker, layout_gcps
 from damwatch.synth.objects import ObjectKind, PlacedObject, make_distractor, make_person
@@ -79,13 +80,20 @@ from damwatch.synth.twin import object_albedo, person_boxes, seeded_rng, write_c
 __all__ = [
     "AMBIENT_RANGE",
     "BACKGROUND_FRACTION",
+    "BOARD_AIM_FRACTION",
+    "BOARD_SIZES_M",
+    "CAPTURE_MIX",
     "COLOUR_TEMPERATURE_RANGE_K",
     "EXPOSURE_RANGE",
-    "HEIGHT_RANGE_M",
+    "FRAME_SCALES",
+    "HIGH_HEIGHT_M",
     "IMGSZ_RANGE",
+    "INSPECTION_DISTANCE_M",
+    "INSPECTION_ELEVATION_DEG",
     "MAX_PEOPLE",
-    "PERSON_PX_RANGE",
-    "PITCH_RANGE_DEG",
+    "NADIR_HEIGHT_M",
+    "OBLIQUE_HEIGHT_M",
+    "OBLIQUE_PITCH_DEG",
     "SIZE_BINS_PX",
     "SUN_ELEVATION_RANGE_DEG",
     "ZOOM_FOCALS_MM",
@@ -102,12 +110,25 @@ __all__ = [
 
 FloatArray = NDArray[np.float64]
 
-HEIGHT_RANGE_M = (15.0, 150.0)
-"""Camera height above the ground under it, metres (drawn log-uniform)."""
-PITCH_RANGE_DEG = (-90.0, -30.0)
-"""Gimbal pitch, degrees: nadir to 30° below the horizon (drawn uniform)."""
-PERSON_PX_RANGE = (4.0, 150.0)
-"""Aimed-for height of a standing person at the aim point, pixels (log-uniform)."""
+CAPTURE_MIX = {"nadir": 0.35, "oblique": 0.25, "high": 0.15, "inspection": 0.25}
+"""Share of each kind of flight capture the images imitate (:mod:`damwatch.synth.flight`)."""
+NADIR_HEIGHT_M = (30.0, 80.0)
+"""Nadir grid height above the crest, metres (the profiles fly 35–70 m)."""
+HIGH_HEIGHT_M = (80.0, 150.0)
+"""The high grid's and far shots' height above the crest, metres."""
+OBLIQUE_HEIGHT_M = (25.0, 50.0)
+OBLIQUE_PITCH_DEG = (-60.0, -30.0)
+"""Oblique passes: height above the crest, metres, and gimbal pitch, degrees."""
+INSPECTION_DISTANCE_M = (25.0, 70.0)
+INSPECTION_ELEVATION_DEG = (25.0, 65.0)
+"""Laser shots of the zoom camera: distance to the target, metres, and elevation above it, degrees."""
+FRAME_SCALES = ((1.0, 0.7), (0.5, 0.2), (0.25, 0.1))
+"""Resolution of the wide frames a crop is cut from (share of native 4056 × 3040, weight):
+mostly the camera's own, some halved or quartered, as a flight downscaled for speed is."""
+BOARD_AIM_FRACTION = 0.3
+"""Share of captures aimed at a GCP board: the boards are the look-alikes a flight shows most."""
+BOARD_SIZES_M = (0.8, 1.2, 2.0)
+"""Side of the boards' codes, metres (the twin profiles' sizes); one drawn per image."""
 SUN_ELEVATION_RANGE_DEG = (20.0, 75.0)
 AMBIENT_RANGE = (0.2, 0.5)
 EXPOSURE_RANGE = (0.7, 1.4)
@@ -126,9 +147,8 @@ SIZE_BINS_PX = (0, 4, 8, 16, 32, 64, 128, 100_000)
 
 _DISTRACTOR_FRACTION = 0.8
 _MAX_DISTRACTORS = 6
-_MARKER_FRACTION = 0.35
 _NEAR_DAM_FRACTION = 0.85
-_WIDE_SHARE = 0.6  # where both cameras can give the focal length
+_AIM_IN_CROP = 0.7  # of crops placed round the aim point's pixel
 _BLUR_FRACTION = 0.3
 _GROUP_FRACTION = 0.3  # of people placed next to someone already there
 _HIDDEN_FRACTION = 0.25  # of people with a distractor placed in front of them
@@ -222,50 +242,63 @@ def build_detector_world(seed: int, dam: str = "case1") -> DetectorWorld:
 # ---------------------------------------------------------------------- view
 @dataclass(frozen=True, eq=False)
 class DetectorView:
-    """Where the camera of one image stands and what it is.
+    """Where the camera of one image stands, what it is, and where the crop lies in its frame.
 
     Attributes
     ----------
     dam
         The preset shown.
+    capture
+        The kind of flight capture it imitates: ``nadir``, ``oblique``, ``high`` (the
+        wide camera) or ``inspection`` (the zoom camera aimed at a target, laser fired).
     camera
         ``"wide"`` or ``"zoom"``.
     focal_mm
         Lens focal length, millimetres (4.5 for the wide camera).
     scale
-        Resampling of the full-resolution frame the crop is taken from, in (0, 1].
+        Resampling of the full-resolution frame the crop is cut from, in (0, 1]: 1 is the
+        camera's native 4056 × 3040 (wide) or 5184 × 3888 (zoom).
     intrinsics
         The crop's camera, ``imgsz × imgsz``, with the lens distortion.
+    crop_px
+        Top-left corner ``(x0, y0)`` of the crop in the (resampled) frame, pixels.
     pose
         Local frame.
     aim_m
-        The ground point the optical axis aims at, shape (3,), metres.
+        The ground point the capture is aimed at, shape (3,), metres.
+    on_board
+        The aim point is a GCP board's centre.
     azimuth_deg, pitch_deg
         Gimbal angles in the local frame (roll 0).
     height_above_ground_m
         Camera centre above the ground (or water) under it, metres.
-    target_person_px
-        Height a standing person at the aim point was meant to have, pixels.
     tries
         Views drawn until one saw ground in every part of the crop.
     """
 
     dam: str
+    capture: str
     camera: str
     focal_mm: float
     scale: float
     intrinsics: Intrinsics
+    crop_px: tuple[int, int]
     pose: Pose
     aim_m: FloatArray
+    on_board: bool
     azimuth_deg: float
     pitch_deg: float
     height_above_ground_m: float
-    target_person_px: float
     tries: int
 
 
-def _aim_point(scene: DamScene, rng: Generator) -> FloatArray:
-    """A ground (or water) point near the dam, or in 15 % of draws anywhere on the scene, (3,) m."""
+def _aim_point(world: DetectorWorld, dam: str, rng: Generator) -> tuple[FloatArray, bool]:
+    """A GCP board's centre (:data:`BOARD_AIM_FRACTION` of draws), a ground (or water) point
+    near the dam, or in 15 % of the rest anywhere on the scene, (3,) m; and whether it is a board."""
+    scene = world.scenes[dam]
+    if rng.random() < BOARD_AIM_FRACTION:
+        boards = world.markers[dam]
+        return np.asarray(boards[int(rng.integers(len(boards)))].center_m, dtype=np.float64), True
     g = scene.geometry
     if rng.random() < _NEAR_DAM_FRACTION:
         x = rng.uniform(-g.crest_length_m / 2 - 25.0, g.crest_length_m / 2 + 25.0)
@@ -274,54 +307,134 @@ def _aim_point(scene: DamScene, rng: Generator) -> FloatArray:
         x0, x1, y0, y1 = scene.extent_m
         x = rng.uniform(0.8 * x0, 0.8 * x1)
         y = rng.uniform(0.8 * y0, 0.8 * y1)
-    return np.array([x, y, _ground(scene, float(x), float(y))])
+    return np.array([x, y, _ground(scene, float(x), float(y))]), False
 
 
-def _min_focal_px(imgsz: int) -> float:
-    """Shortest focal length a square crop of ``imgsz`` can have: the wide frame resampled
-    to ``imgsz`` rows, pixels."""
-    wide = h20t_wide()
-    return wide.fx * imgsz / wide.height
+def _capture_kind(rng: Generator) -> str:
+    kinds = list(CAPTURE_MIX)
+    return kinds[int(rng.choice(len(kinds), p=np.asarray(list(CAPTURE_MIX.values()))))]
 
 
-def _focal(f_px: float, imgsz: int, rng: Generator) -> tuple[str, float, float, Intrinsics]:
-    """Camera, lens, resampling and full-frame intrinsics giving about ``f_px``."""
-    wide = h20t_wide()
-    wide_lo = _min_focal_px(imgsz)  # the crop needs the resampled frame's full height
-    zoom_lo = h20t_zoom(ZOOM_FOCALS_MM[0]).fx * imgsz / h20t_zoom().height
-    zoom_hi = h20t_zoom(ZOOM_FOCALS_MM[-1]).fx
-    f = min(max(f_px, min(wide_lo, zoom_lo)), zoom_hi)
-    pick_wide = rng.random() < _WIDE_SHARE
-    lens = rng.random()
-    if wide_lo <= f <= wide.fx and (f < zoom_lo or pick_wide):
-        return "wide", 4.5, f / wide.fx, wide
-    options = []
-    for mm in ZOOM_FOCALS_MM:
-        cam = h20t_zoom(mm)
-        if cam.height * f / cam.fx >= imgsz and f <= cam.fx:
-            options.append((mm, cam))
-    if not options:  # out of the listed lenses' reach: a zoom setting of its own
-        per_mm = h20t_zoom(ZOOM_FOCALS_MM[0]).fx / ZOOM_FOCALS_MM[0]
-        mm = min(max(f / per_mm, ZOOM_FOCALS_MM[0]), ZOOM_FOCALS_MM[-1])
-        options = [(mm, h20t_zoom(mm))]
-    mm, cam = options[min(int(lens * len(options)), len(options) - 1)]
-    return "zoom", mm, min(max(f / cam.fx, imgsz / cam.height), 1.0), cam
+def _frame_scale(rng: Generator) -> float:
+    scales, weights = zip(*FRAME_SCALES, strict=True)
+    return float(scales[int(rng.choice(len(scales), p=np.asarray(weights)))])
 
 
-def _camera_centre(
-    scene: DamScene, aim: FloatArray, azimuth_deg: float, pitch_deg: float, height_m: float
-) -> FloatArray:
-    """Camera centre on the ray back from ``aim`` at ``height_m`` above the ground under it."""
-    e = math.radians(-pitch_deg)
-    a = math.radians(azimuth_deg)
-    horiz = np.array([math.sin(a), math.cos(a)]) * math.cos(e)
-    s = math.sin(e)
-    t = height_m / s
-    for _ in range(12):  # fixed point: the ground under the camera depends on where it is
-        xy = aim[:2] - t * horiz
-        t = max((height_m + _ground(scene, float(xy[0]), float(xy[1])) - aim[2]) / s, 5.0)
-    xy = aim[:2] - t * horiz
-    return np.array([xy[0], xy[1], aim[2] + t * s])
+def _zoom_lens(distance_m: float, imgsz: int, rng: Generator) -> float:
+    """A zoom setting of :data:`ZOOM_FOCALS_MM` at which a standing person ``distance_m``
+    away is 16 px to 0.6 · ``imgsz`` tall (the nearest setting where none is), millimetres."""
+    size = {mm: h20t_zoom(mm).fx * _PERSON_H_M / distance_m for mm in ZOOM_FOCALS_MM}
+    fits = [mm for mm, px in size.items() if 16.0 <= px <= 0.6 * imgsz]
+    if not fits:
+        return min(ZOOM_FOCALS_MM, key=lambda mm: abs(math.log(size[mm] / (0.3 * imgsz))))
+    return fits[int(rng.integers(len(fits)))]
+
+
+def _crop_origin(
+    frame: Intrinsics, pose: Pose, aim: FloatArray, imgsz: int, rng: Generator
+) -> tuple[int, int]:
+    """The crop's top-left corner: round the aim point's pixel in :data:`_AIM_IN_CROP` of
+    draws (at a random place in the crop), anywhere in the frame otherwise."""
+    span_x, span_y = frame.width - imgsz, frame.height - imgsz
+    uv, _, front = project(frame, pose, aim[None])
+    if rng.random() < _AIM_IN_CROP and bool(front[0]) and np.isfinite(uv).all():
+        fu, fv = rng.uniform(0.15, 0.85, 2)
+        x0, y0 = float(uv[0, 0]) - fu * imgsz, float(uv[0, 1]) - fv * imgsz
+    else:
+        x0, y0 = rng.uniform(0.0, span_x + 1.0), rng.uniform(0.0, span_y + 1.0)
+    return int(min(max(round(x0), 0), span_x)), int(min(max(round(y0), 0), span_y))
+
+
+def draw_view(world: DetectorWorld, imgsz: int, rng: Generator) -> DetectorView:
+    """Draw one image's dam, flight capture, camera and crop (see the module's notes).
+
+    Parameters
+    ----------
+    world
+        The scenes to choose from.
+    imgsz
+        Side of the square crop, pixels.
+    rng
+        Source of every draw.
+
+    Returns
+    -------
+    DetectorView
+        A view that sees ground in every part of the crop from at least 10 m above the
+        ground: views that would see past the scene's edge are drawn again (up to 24
+        times; then a nadir view 40 m above the crest over the last aim point).
+    """
+    dam = world.dam_names[int(rng.choice(len(world.dam_names), p=np.asarray(world.dam_weights)))]
+    scene = world.scenes[dam]
+    for tries in range(1, _VIEW_TRIES + 1):
+        view = _try_view(world, dam, imgsz, rng, tries, fallback=False)
+        if view.height_above_ground_m >= _MIN_CLEARANCE_M and _sees_ground(scene, view.intrinsics, view.pose):
+            return view
+    return _try_view(world, dam, imgsz, rng, _VIEW_TRIES + 1, fallback=True)
+
+
+def _try_view(
+    world: DetectorWorld, dam: str, imgsz: int, rng: Generator, tries: int, *, fallback: bool
+) -> DetectorView:
+    """One drawn capture: kind, aim point, camera centre and angles as the flights fly them,
+    then the lens, the frame's resolution and the crop."""
+    scene = world.scenes[dam]
+    crest = scene.geometry.crest_z_m
+    kind = "nadir" if fallback else _capture_kind(rng)
+    aim, on_board = _aim_point(world, dam, rng)
+    azimuth = float(rng.uniform(0.0, 360.0))
+    if kind in ("nadir", "high"):
+        lo, hi = (40.0, 40.0) if fallback else NADIR_HEIGHT_M if kind == "nadir" else HIGH_HEIGHT_M
+        height = float(rng.uniform(lo, hi))
+        reach = 0.0 if fallback else 0.3 * height  # the aim point anywhere in the frame's middle
+        centre = np.array([*(aim[:2] + rng.uniform(-reach, reach, 2)), crest + height])
+        pitch = -90.0 + (0.0 if fallback else float(rng.uniform(0.0, 3.0)))  # gimbal and wind
+    elif kind == "oblique":
+        pitch = float(rng.uniform(*OBLIQUE_PITCH_DEG))
+        z = crest + float(rng.uniform(*OBLIQUE_HEIGHT_M))
+        run = max(z - float(aim[2]), 5.0) / math.tan(math.radians(-pitch))
+        a = math.radians(azimuth)
+        centre = np.array([aim[0] - run * math.sin(a), aim[1] - run * math.cos(a), z])
+    else:  # inspection: the zoom camera from the laser shots' distances and elevations
+        distance = float(rng.uniform(*INSPECTION_DISTANCE_M))
+        elevation = math.radians(float(rng.uniform(*INSPECTION_ELEVATION_DEG)))
+        bearing = float(rng.uniform(0.0, 2 * math.pi))
+        centre = aim + distance * np.array(
+            [
+                math.cos(elevation) * math.sin(bearing),
+                math.cos(elevation) * math.cos(bearing),
+                math.sin(elevation),
+            ]
+        )
+    if kind not in {"nadir", "high"}:
+        azimuth, pitch = aim_angles(centre, aim)
+    if kind == "inspection":
+        camera, focal_mm, scale = "zoom", _zoom_lens(float(np.linalg.norm(centre - aim)), imgsz, rng), 1.0
+        native = h20t_zoom(focal_mm)
+    else:
+        camera, focal_mm, native = "wide", 4.5, h20t_wide()
+        scale = 1.0 if fallback else max(_frame_scale(rng), imgsz / native.height)
+    frame = native.scaled(round(native.width * scale), round(native.height * scale))
+    pose = Pose.from_gimbal(centre, azimuth, pitch)
+    x0, y0 = _crop_origin(frame, pose, aim, imgsz, rng)
+    intr = Intrinsics(imgsz, imgsz, frame.fx, frame.fy, frame.cx - x0, frame.cy - y0, *frame.distortion)
+    clearance = float(centre[2]) - _ground(scene, float(centre[0]), float(centre[1]))
+    return DetectorView(
+        dam,
+        kind,
+        camera,
+        focal_mm,
+        scale,
+        intr,
+        (x0, y0),
+        pose,
+        aim,
+        on_board,
+        azimuth,
+        pitch,
+        clearance,
+        tries,
+    )
 
 
 def _sees_ground(scene: DamScene, intrinsics: Intrinsics, pose: Pose) -> bool:
@@ -342,70 +455,6 @@ def _cast(rc: o3d.t.geometry.RaycastingScene, pose: Pose, dirs: FloatArray) -> d
     rays = np.ascontiguousarray(np.hstack([origin, dirs]), dtype=np.float32)
     out: dict[str, Any] = rc.cast_rays(o3d.core.Tensor(rays, o3d.core.float32, _CPU))
     return out
-
-
-def draw_view(world: DetectorWorld, imgsz: int, rng: Generator) -> DetectorView:
-    """Draw one image's dam and camera (see the module's notes).
-
-    Parameters
-    ----------
-    world
-        The scenes to choose from.
-    imgsz
-        Side of the square crop, pixels.
-    rng
-        Source of every draw.
-
-    Returns
-    -------
-    DetectorView
-        A view that sees ground in every part of the crop from at least 10 m above the
-        ground: views that would see past the scene's edge are drawn again (up to 24
-        times; then a nadir view 40 m above the last aim point).
-    """
-    dam = world.dam_names[int(rng.choice(len(world.dam_names), p=np.asarray(world.dam_weights)))]
-    scene = world.scenes[dam]
-    for tries in range(1, _VIEW_TRIES + 1):
-        view = _try_view(scene, dam, imgsz, rng, tries, nadir=False)
-        if view.height_above_ground_m >= _MIN_CLEARANCE_M and _sees_ground(scene, view.intrinsics, view.pose):
-            return view
-    return _try_view(scene, dam, imgsz, rng, _VIEW_TRIES + 1, nadir=True)
-
-
-def _try_view(
-    scene: DamScene, dam: str, imgsz: int, rng: Generator, tries: int, *, nadir: bool
-) -> DetectorView:
-    """One drawn view: aim point, angles, height, then the focal length for the person size."""
-    lo_h, hi_h = HEIGHT_RANGE_M
-    lo_px, hi_px = PERSON_PX_RANGE[0], min(PERSON_PX_RANGE[1], 0.6 * imgsz)
-    aim = _aim_point(scene, rng)
-    azimuth = float(rng.uniform(0.0, 360.0))
-    pitch = float(rng.uniform(*PITCH_RANGE_DEG))
-    height = float(math.exp(rng.uniform(math.log(lo_h), math.log(hi_h))))
-    person_px = float(math.exp(rng.uniform(math.log(lo_px), math.log(hi_px))))
-    crop_u, crop_v = rng.uniform(0.2, 0.8, 2)
-    if nadir:
-        pitch, height = -90.0, 40.0
-    e = math.radians(-pitch)
-    extent_m = _PERSON_H_M * math.cos(e) + _PERSON_W_M * math.sin(e)
-    centre = _camera_centre(scene, aim, azimuth, pitch, height)
-    f_px = person_px * float(np.linalg.norm(centre - aim)) / extent_m
-    f_min = _min_focal_px(imgsz)
-    if f_px < f_min and not nadir:  # too close for so small a person at the widest crop: fly higher
-        height = min(height * f_min / f_px, HEIGHT_RANGE_M[1])
-        centre = _camera_centre(scene, aim, azimuth, pitch, height)
-        f_px = person_px * float(np.linalg.norm(centre - aim)) / extent_m
-    camera, focal_mm, scale, full = _focal(f_px, imgsz, rng)
-    # the aim point (the principal point) at (crop_u, crop_v) of the crop, where the frame allows
-    cx, cy = full.cx * scale, full.cy * scale
-    x0 = min(max(cx - crop_u * imgsz, 0.0), max(full.width * scale - imgsz, 0.0))
-    y0 = min(max(cy - crop_v * imgsz, 0.0), max(full.height * scale - imgsz, 0.0))
-    intr = Intrinsics(imgsz, imgsz, full.fx * scale, full.fy * scale, cx - x0, cy - y0, *full.distortion)
-    pose = Pose.from_gimbal(centre, azimuth, pitch)
-    clearance = float(centre[2]) - _ground(scene, float(centre[0]), float(centre[1]))
-    return DetectorView(
-        dam, camera, focal_mm, scale, intr, pose, aim, azimuth, pitch, clearance, person_px, tries
-    )
 
 
 # ---------------------------------------------------------------------- objects
@@ -613,38 +662,31 @@ def _outline_px(view: DetectorView, obj: PlacedObject) -> tuple[tuple[int, int, 
 
 
 def _unoccluded(view: DetectorView, people: list[PlacedObject]) -> tuple[list[int], list[bool]]:
-    """Pixels each person would cover alone in the image, and whether it runs off the edge."""
+    """Pixels each person would cover alone in the image (nothing else in the scene, not
+    the other people either), and whether it runs off the edge."""
     n = view.intrinsics.width
-    mask = np.zeros((n, n), dtype=bool)
-    truncated = []
+    counts, truncated = [], []
     for p in people:
         window, cut = _outline_px(view, p)
         truncated.append(cut)
-        if window is not None:
-            u0, v0, u1, v1 = window
-            mask[max(v0, 0) : max(v1, 0), max(u0, 0) : max(u1, 0)] = True
-    rows, cols = np.nonzero(mask)
-    if not people or rows.size == 0:
-        return [0] * len(people), truncated
-    rc = o3d.t.geometry.RaycastingScene()
-    offsets = np.cumsum([0] + [len(p.vertices_m) for p in people[:-1]])
-    rc.add_triangles(
-        o3d.core.Tensor(
-            np.concatenate([p.vertices_m for p in people]).astype(np.float32), o3d.core.float32, _CPU
-        ),
-        o3d.core.Tensor(
-            np.concatenate([p.triangles + o for p, o in zip(people, offsets, strict=True)]).astype(np.uint32),
-            o3d.core.uint32,
-            _CPU,
-        ),
-    )
-    first = np.cumsum([0] + [len(p.triangles) for p in people])
-    dirs = pixel_rays(view.intrinsics, view.pose, np.column_stack([cols + 0.5, rows + 0.5]))
-    out = _cast(rc, view.pose, dirs)
-    hit = np.isfinite(out["t_hit"].numpy())
-    owner = np.searchsorted(first, out["primitive_ids"].numpy()[hit].astype(np.int64), side="right") - 1
-    counts = np.bincount(owner, minlength=len(people))
-    return [int(c) for c in counts], truncated
+        if window is None:
+            counts.append(0)
+            continue
+        u0, v0, u1, v1 = (min(max(a, 0), n) for a in window)
+        cols, rows = np.meshgrid(np.arange(u0, u1), np.arange(v0, v1))
+        if cols.size == 0:
+            counts.append(0)
+            continue
+        rc = o3d.t.geometry.RaycastingScene()
+        rc.add_triangles(
+            o3d.core.Tensor(p.vertices_m.astype(np.float32), o3d.core.float32, _CPU),
+            o3d.core.Tensor(p.triangles.astype(np.uint32), o3d.core.uint32, _CPU),
+        )
+        dirs = pixel_rays(
+            view.intrinsics, view.pose, np.column_stack([cols.ravel() + 0.5, rows.ravel() + 0.5])
+        )
+        counts.append(int(np.isfinite(_cast(rc, view.pose, dirs)["t_hit"].numpy()).sum()))
+    return counts, truncated
 
 
 # ---------------------------------------------------------------------- one image
@@ -671,6 +713,9 @@ class DetectorSample:
     rays_per_pixel
         Colour rays averaged into each pixel, shape (imgsz, imgsz), uint8: 4 or 9 round
         the people, distractors and their shadows, 1 elsewhere.
+    boards
+        The GCP boards seen: name and pixel box ``(x_min, y_min, x_max, y_max)`` (not
+        labelled: a detector must leave them alone).
     """
 
     index: int
@@ -682,6 +727,7 @@ class DetectorSample:
     jpeg_quality: int
     meta: dict[str, Any]
     rays_per_pixel: NDArray[np.uint8]
+    boards: list[tuple[str, tuple[int, int, int, int]]]
 
     def label_lines(self) -> list[str]:
         """YOLO lines ``0 cx cy w h`` (normalised to the image size), one per labelled person."""
@@ -747,7 +793,7 @@ def render_detector_sample(world: DetectorWorld, index: int, imgsz: int) -> Dete
     noise_sigma = float(light.uniform(0.8, 3.0))
     blur = float(light.uniform(0.4, 1.0)) if light.random() < _BLUR_FRACTION else 0.0
     quality = int(light.integers(80, 96))
-    boards = light.random() < _MARKER_FRACTION
+    board_m = BOARD_SIZES_M[int(light.integers(len(BOARD_SIZES_M)))]
     exposure = float(math.exp(light.uniform(*np.log(EXPOSURE_RANGE))))
     kelvin = float(light.uniform(*COLOUR_TEMPERATURE_RANGE_K))
 
@@ -757,6 +803,7 @@ def render_detector_sample(world: DetectorWorld, index: int, imgsz: int) -> Dete
     with_distractors = objects_rng.random() < _DISTRACTOR_FRACTION
     n_distractors = int(objects_rng.integers(1, _MAX_DISTRACTORS + 1)) if with_distractors else 0
     people, distractors = _place_objects(scene, view, n_people, n_distractors, objects_rng)
+    boards = [replace(m, size_m=board_m) for m in world.markers[view.dam]]
 
     objects = people + distractors
     full_scene, first = scene.with_objects([(o.vertices_m, o.triangles) for o in objects])
@@ -774,7 +821,7 @@ def render_detector_sample(world: DetectorWorld, index: int, imgsz: int) -> Dete
         texture_seed=texture_seed,
         noise_rng=seeded_rng(seed, _NOISE, index),
         noise_sigma_dn=noise_sigma,
-        albedo_override=object_albedo(world.markers[view.dam] if boards else [], objects, int(first[0])),
+        albedo_override=object_albedo(boards, objects, int(first[0])),
     )
     image = render.image
     if blur > 0:
@@ -799,6 +846,7 @@ def render_detector_sample(world: DetectorWorld, index: int, imgsz: int) -> Dete
                 p.height_m,
             )
         )
+    seen_boards = _board_boxes(view, boards)
     heights = [t.box_height_px for t in truths]
     intr, c = view.intrinsics, view.pose.center_m
     meta: dict[str, Any] = {
@@ -825,7 +873,10 @@ def render_detector_sample(world: DetectorWorld, index: int, imgsz: int) -> Dete
         "aim_y_m": round(float(view.aim_m[1]), 3),
         "aim_z_m": round(float(view.aim_m[2]), 3),
         "distance_to_aim_m": round(float(np.linalg.norm(c - view.aim_m)), 3),
-        "target_person_px": round(view.target_person_px, 2),
+        "capture": view.capture,
+        "crop_x_px": view.crop_px[0],
+        "crop_y_px": view.crop_px[1],
+        "aimed_at_board": int(view.on_board),
         "view_tries": view.tries,
         "sun_elevation_deg": round(elevation, 3),
         "sun_bearing_deg": round(bearing, 3),
@@ -837,7 +888,8 @@ def render_detector_sample(world: DetectorWorld, index: int, imgsz: int) -> Dete
         "noise_sigma_dn": round(noise_sigma, 3),
         "blur_sigma_px": round(blur, 3),
         "jpeg_quality": quality,
-        "gcp_boards": int(boards),
+        "gcp_board_m": board_m,
+        "gcp_boards_seen": len(seen_boards),
         "background": int(background),
         "n_people_placed": len(people),
         "n_people": len(truths),
@@ -846,8 +898,24 @@ def render_detector_sample(world: DetectorWorld, index: int, imgsz: int) -> Dete
         "max_box_h_px": max(heights) if heights else "",
     }
     return DetectorSample(
-        index, view, image, truths, people, distractors, quality, meta, render.rays_per_pixel
+        index, view, image, truths, people, distractors, quality, meta, render.rays_per_pixel, seen_boards
     )
+
+
+def _board_boxes(view: DetectorView, boards: list[GcpMarker]) -> list[tuple[str, tuple[int, int, int, int]]]:
+    """The GCP boards (white margin included) that show in the crop: name and pixel box
+    ``(x_min, y_min, x_max, y_max)`` clipped to the crop, at least 2 px each way."""
+    n = view.intrinsics.width
+    out = []
+    for m in boards:
+        uv, _, front = project(view.intrinsics, view.pose, m.board_corners_m())
+        if not front.all():
+            continue
+        x0, y0 = np.clip(np.floor(uv.min(axis=0)), 0, n).astype(int)
+        x1, y1 = np.clip(np.ceil(uv.max(axis=0)), 0, n).astype(int)
+        if x1 - x0 >= 2 and y1 - y0 >= 2:
+            out.append((m.name, (int(x0), int(y0), int(x1), int(y1))))
+    return out
 
 
 # ---------------------------------------------------------------------- dataset
@@ -969,6 +1037,7 @@ def write_detector_dataset(
 
     meta_rows: list[dict[str, Any]] = []
     box_rows: list[list[Any]] = []
+    board_rows: list[list[Any]] = []
     heights: list[int] = []
     visible: list[float] = []
     for k in range(n_images):
@@ -980,6 +1049,7 @@ def write_detector_dataset(
         )
         name = data.image_key(split, stem)
         meta_rows.append({"image": name, "split": split, **sample.meta})
+        board_rows.extend([name, split, gcp, *box] for gcp, box in sample.boards)
         for p in sample.people:
             box_rows.append(
                 [
@@ -1007,6 +1077,7 @@ def write_detector_dataset(
 
     write_csv(data.meta, list(meta_rows[0]), [list(r.values()) for r in meta_rows])
     write_csv(data.boxes, _BOX_COLUMNS, box_rows)
+    write_csv(data.boards, ["image", "split", "gcp", "x_min", "y_min", "x_max", "y_max"], board_rows)
     ultralytics = {
         "path": str(out.resolve()),
         **{split: data.images(split).relative_to(out).as_posix() for split in data.SPLITS},
@@ -1029,6 +1100,9 @@ def write_detector_dataset(
         "splits": {s: splits.count(s) for s in ("train", "val")},
         "dams": {d: sum(r["dam"] == d for r in meta_rows) for d in world.dam_names},
         "cameras": {c: sum(r["camera"] == c for r in meta_rows) for c in ("wide", "zoom")},
+        "captures": {c: sum(r["capture"] == c for r in meta_rows) for c in CAPTURE_MIX},
+        "images_with_gcp_boards": sum(int(r["gcp_boards_seen"]) > 0 for r in meta_rows),
+        "gcp_boards_seen": len(board_rows),
         "background_drawn": sum(int(r["background"]) for r in meta_rows),
         "images_without_people": sum(r["n_people"] == 0 for r in meta_rows),
         "people_placed": sum(int(r["n_people_placed"]) for r in meta_rows),

@@ -64,6 +64,12 @@ class GcpMarker:
         c = np.asarray(self.center_m)
         return np.stack([c - h * ex + h * ey, c + h * ex + h * ey, c + h * ex - h * ey, c - h * ex - h * ey])
 
+    def board_corners_m(self) -> FloatArray:
+        """The whole printed board's corners (the black square and its white margin), in
+        the order of :meth:`corners_m`, local frame, shape (4, 3), metres."""
+        c = np.asarray(self.center_m)
+        return c + (self.corners_m() - c) * ((_MODULES + 2 * _MARGIN_MODULES) / _MODULES)
+
 
 def layout_gcps(geometry: DamGeometry, count: int, size_m: float) -> list[GcpMarker]:
     """Targets spread along the crest, alternating between its two halves.

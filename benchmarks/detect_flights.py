@@ -1,0 +1,253 @@
+"""Benchmark: the detector on twin flights that no training or test used — recall and
+precision by person height, what its false detections sit on, time per frame.
+
+Usage::
+
+    python benchmarks/detect_flights.py --work /tmp/flights \\
+        [--out benchmarks/results/detect_flights.json] [--flights case1:tiny:41 case1:tiny:45:4056 …] \\
+        [--weights data/models/detector.safetensors] [--external ultralytics=/tmp/ultra-labels]
+
+A flight is ``dam:profile:seed[:image_width]``: a one-epoch twin (``damwatch synth`` with
+those values; ``image_width`` 4056 is the H20T wide camera's own resolution, where people
+are as big as the real camera shows them). Each is written once under ``--work``. The
+detector runs on every frame as the pipeline runs it (``detect.predict``: sliced at the
+model's input size, torch on this machine's cores, one frame at a time); the wall time of
+each frame's detection is measured, reading the image included.
+
+Scored against the twin's truth (``truth/boxes.csv``: every person with at least a few
+visible pixels in a frame):
+
+* recall at IoU ≥ 0.5 and at "a detection's centre lies in the box" (2 px margin), by box
+  height (< 8, 8–16, 16–32, ≥ 32 px) and for everybody;
+* precision: the share of detections matched to a person at IoU ≥ 0.5, and the share whose
+  centre lies in a person's box;
+* the detections matched to nobody, by what they cover (:func:`damwatch.detect.boards.covering`):
+  a GCP board's centre (where the twin's camera sees it, as the registration stage finds
+  it), a distractor's (post, bush, boulder), or neither.
+
+``--external NAME=ROOT`` scores another detector's label files too (YOLO lines with a
+score, ``ROOT/<flight>/labels/<stem>.txt``, and its per-frame seconds in
+``ROOT/<flight>/timing.json``): e.g. Ultralytics, run in its own venv by
+``benchmarks/ultralytics_flights.py``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+import torch
+from _common import machine, write_result
+
+from damwatch.camera import Pose, project
+from damwatch.dataset import DamData
+from damwatch.detect.boards import covering
+from damwatch.detect.data import load_image
+from damwatch.detect.infer import predict_image
+from damwatch.detect.output import write_yolo_predictions
+from damwatch.detect.predict import ModelPredictor
+from damwatch.detect.score import HEIGHT_BANDS_PX, match_flight, recall_by_size
+from damwatch.detect.weights import load_model, model_hash, read_sidecar, resolve_weights
+from damwatch.localise.detections import read_yolo_labels
+from damwatch.params import Params, load_params
+from damwatch.synth.twin import build_world, gcp_observations, plan_epoch, write_twin
+
+DEFAULT_FLIGHTS = ["case1:tiny:41", "case1:tiny:42", "case2:tiny:43", "case2:tiny:44", "case1:tiny:45:4056"]
+"""Seeds no test, demo or training set uses; the last at the camera's native width."""
+
+
+def flight_params(params: Params, spec: str) -> Any:
+    """``dam:profile:seed[:image_width]`` → the twin's ``synth`` section (one epoch)."""
+    dam, profile, seed, *width = spec.split(":")
+    return params.synth.model_copy(
+        update={
+            "dam": dam,
+            "profile": profile,
+            "seed": int(seed),
+            "epochs": 1,
+            "image_width": int(width[0]) if width else None,
+        }
+    )
+
+
+def look_alikes(synth: Any) -> dict[str, dict[str, np.ndarray]]:
+    """Per frame name, the pixels of the GCP boards' centres the camera sees and of the
+    distractors' centres in the frame, from the twin's own poses (``(m, 2)`` each)."""
+    world = build_world(synth)
+    content = plan_epoch(world, 0)
+    cam = world.profile.rgb_camera()
+    centres = np.array([o.centre_m for o in content.distractors]).reshape(-1, 3)
+    out = {}
+    for cap in content.captures:
+        pose = Pose.from_gimbal(cap.center_m, cap.azimuth_deg, cap.pitch_deg, cap.roll_deg)
+        boards = np.array([(u, v) for _, u, v in gcp_observations(content.scene, cam, pose, world.markers)])
+        uv, _, front = (
+            project(cam, pose, centres) if len(centres) else (np.zeros((0, 2)), None, np.zeros(0, bool))
+        )
+        inside = front & (uv[:, 0] >= 0) & (uv[:, 0] < cam.width) & (uv[:, 1] >= 0) & (uv[:, 1] < cam.height)
+        out[f"{cap.name}_W.JPG"] = {"boards": boards.reshape(-1, 2), "distractors": uv[inside].reshape(-1, 2)}
+    return out
+
+
+def detect_flight(images: list[Path], labels: Path, weights: Path, params: Params) -> list[float]:
+    """Run the detector on every frame as ``detect.predict`` says; write the label files;
+    the seconds each frame took (reading included)."""
+    pp = params.detect.predict
+    model, side = load_model(weights), read_sidecar(weights)
+    imgsz = int(side["imgsz"])
+    predictor = ModelPredictor(model, pp.conf_thres, pp.iou_thres, pp.max_det)
+    labels.mkdir(parents=True, exist_ok=True)
+    seconds = []
+    for path in images:
+        t0 = time.perf_counter()
+        frame = load_image(path)
+        with torch.no_grad():
+            dets = predict_image(
+                frame,
+                predictor,
+                imgsz=imgsz,
+                sliced=pp.sliced,
+                tile=pp.tile or imgsz,
+                overlap_ratio=pp.overlap,
+                full_frame=pp.full_frame,
+            )
+        seconds.append(time.perf_counter() - t0)
+        write_yolo_predictions(labels / f"{path.stem}.txt", dets, frame.shape[2], frame.shape[1])
+    return seconds
+
+
+def score_flight(
+    labels: Path,
+    truth: pd.DataFrame,
+    sizes: dict[str, tuple[int, int]],
+    alike: dict[str, dict[str, np.ndarray]],
+) -> dict[str, Any]:
+    """Recall, precision and the false detections of one flight's label files."""
+    m = match_flight(labels, truth, sizes)
+    on = {"gcp_boards": 0, "distractors": 0, "elsewhere": 0}
+    centre_in_person = 0
+    by_image = dict(tuple(truth.groupby("image"))) if len(truth) else {}
+    for image, (w, h) in sizes.items():
+        path = labels / f"{Path(image).stem}.txt"
+        dets = read_yolo_labels(path, w, h) if path.is_file() else []
+        if not dets:
+            continue
+        boxes = np.array([d.box_px for d in dets], dtype=float)
+        centres = (boxes[:, :2] + boxes[:, 2:]) / 2
+        gt = by_image.get(image)
+        if gt is not None:
+            people = gt[["x_min", "y_min", "x_max", "y_max"]].to_numpy(float)
+            centre_in_person += int(covering(people, centres).any(axis=0).sum())
+        free = np.array([f"{image}#{k + 1}" not in m.owner for k in range(len(dets))])
+        if not free.any():
+            continue
+        a = alike.get(image, {"boards": np.zeros((0, 2)), "distractors": np.zeros((0, 2))})
+        board = covering(boxes[free], a["boards"]).any(axis=1)
+        distractor = covering(boxes[free], a["distractors"]).any(axis=1) & ~board
+        on["gcp_boards"] += int(board.sum())
+        on["distractors"] += int(distractor.sum())
+        on["elsewhere"] += int((~board & ~distractor).sum())
+    n, b = m.detections, m.boxes
+    tall = b[b["height_px"] >= 8]
+    return {
+        "true_boxes": len(b),
+        "detections": n,
+        "recall_iou50": float(b["found"].mean()) if len(b) else None,
+        "recall_centre": float(b["centre_hit"].mean()) if len(b) else None,
+        "recall_iou50_from_8px": float(tall["found"].mean()) if len(tall) else None,
+        "recall_centre_from_8px": float(tall["centre_hit"].mean()) if len(tall) else None,
+        "precision_iou50": len(m.owner) / n if n else None,
+        "precision_centre": centre_in_person / n if n else None,
+        "by_height": recall_by_size(b, HEIGHT_BANDS_PX, "height_px"),
+        "false_detections_on": on,
+        "gcp_board_sightings": int(sum(len(a["boards"]) for a in alike.values())),
+    }
+
+
+def main() -> None:
+    from damwatch.ingest.cameras import read_cameras
+
+    ap = argparse.ArgumentParser(description=(__doc__ or "").splitlines()[0])
+    ap.add_argument("--work", type=Path, required=True)
+    ap.add_argument("--out", type=Path, default=Path("benchmarks/results/detect_flights.json"))
+    ap.add_argument("--params", type=Path, default=Path("params.yaml"))
+    ap.add_argument("--flights", nargs="+", default=DEFAULT_FLIGHTS)
+    ap.add_argument("--weights", type=Path, default=None)
+    ap.add_argument("--external", action="append", default=[], help="NAME=ROOT of another detector's labels")
+    ap.add_argument("--threads", type=int, default=os.cpu_count() or 1)
+    args = ap.parse_args()
+    torch.set_num_threads(args.threads)
+    params = load_params(args.params)
+    weights = resolve_weights(args.weights or params.detect.predict.weights)
+    external = dict(e.split("=", 1) for e in args.external)
+    flights = []
+    for spec in args.flights:
+        synth = flight_params(params, spec)
+        twin = DamData(args.work / spec.replace(":", "-"))
+        t0 = time.perf_counter()
+        if not twin.truth.synth.is_file():
+            write_twin(twin.path, synth)
+        render_s = time.perf_counter() - t0
+        epoch = twin.epoch(twin.epoch_ids()[0])
+        records = read_cameras(epoch.images()).records
+        images = sorted(r.path for r in records)
+        sizes = {r.path.name: (r.meta.width or 0, r.meta.height or 0) for r in records}
+        truth = pd.read_csv(twin.truth.boxes)
+        truth = truth[truth["epoch"] == epoch.id]
+        alike = look_alikes(synth)
+        labels = twin.path / "damwatch-labels"
+        seconds = detect_flight(images, labels, weights, params)
+        row: dict[str, Any] = {
+            "flight": spec,
+            "frames": len(images),
+            "frame_px": list(next(iter(sizes.values()))),
+            "render_s": round(render_s, 1),
+            "people_visible": int(truth["id"].nunique()),
+            "damwatch": score_flight(labels, truth, sizes, alike)
+            | {"seconds_per_frame": float(np.mean(seconds)), "seconds_max": float(np.max(seconds))},
+        }
+        for name, root in external.items():
+            folder = Path(root) / spec.replace(":", "-")
+            timing = (
+                json.loads((folder / "timing.json").read_text()) if (folder / "timing.json").is_file() else {}
+            )
+            row[name] = score_flight(folder / "labels", truth, sizes, alike) | {
+                "seconds_per_frame": timing.get("seconds_per_frame")
+            }
+        flights.append(row)
+        ours = row["damwatch"]
+        print(
+            spec,
+            f"{row['frames']} frames, {row['people_visible']} people: recall {ours['recall_iou50']}, "
+            f"precision {ours['precision_iou50']}, false on {ours['false_detections_on']}, "
+            f"{ours['seconds_per_frame']:.2f} s/frame",
+            flush=True,
+        )
+    side = read_sidecar(weights)
+    doc = {
+        "benchmark": "detect_flights",
+        "machine": machine(),
+        "torch_threads": args.threads,
+        "load_average_end": os.getloadavg(),
+        "model": {
+            "weights": str(args.weights or params.detect.predict.weights),
+            "hash": model_hash(weights),
+            "variant": side.get("variant"),
+            "scale": side.get("scale"),
+            "imgsz": side.get("imgsz"),
+        },
+        "predict": params.detect.predict.model_dump(mode="json"),
+        "height_bands_px": {k: list(v) for k, v in HEIGHT_BANDS_PX.items()},
+        "flights": flights,
+    }
+    write_result(doc, args.out, default=str)
+
+
+if __name__ == "__main__":
+    main()
