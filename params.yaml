@@ -268,3 +268,4 @@ detect:                     # pedestrian detector (issues 12, 24); the shipped m
     tile: null              # px; null: the model's imgsz
     overlap: 0.2
     full_frame: false       # also the whole frame letterboxed (large people)
+    zone_tiles_only: true   # inspections: search only tiles that can show a fence zone (pose + surface)

@@ -964,6 +964,10 @@ class PredictParams(_Section):
         Share of a tile that overlaps its neighbour.
     full_frame
         Add a pass over the whole letterboxed frame to the tiles (large people).
+    zone_tiles_only
+        In an inspection (where the capture's pose and a surface model are known), search
+        only the tiles that can show someone in a fence zone
+        (:mod:`damwatch.detect.zones`); ``false``: every tile.
     """
 
     weights: str = "data/models/detector.safetensors"
@@ -974,6 +978,7 @@ class PredictParams(_Section):
     tile: int | None = Field(None, ge=32, le=4096)
     overlap: float = Field(0.2, ge=0.0, lt=1.0)
     full_frame: bool = False
+    zone_tiles_only: bool = True
 
 
 class DetectParams(_Section):

@@ -21,6 +21,7 @@ from __future__ import annotations
 import json
 import shutil
 import time
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
@@ -53,9 +54,11 @@ __all__ = ["ablation_flow", "detect_flow", "kfold_flow", "record_detections", "t
 
 
 @flow(name="detect-images", persist_result=False)
-def _detect_images(images: list[Path], weights: Path, params: PredictParams) -> Gathered:
+def _detect_images(
+    images: list[Path], weights: Path, params: PredictParams, search: list[list[bool] | None]
+) -> Gathered:
     """One ``detect`` task per image, run by the flow's task runner (threads, or Dask)."""
-    return gather(detect_task.map(images, unmapped(weights), unmapped(params)), "detect")
+    return gather(detect_task.map(images, unmapped(weights), unmapped(params), search), "detect")
 
 
 @flow(name="detect", persist_result=False)
@@ -70,6 +73,7 @@ def detect_flow(
     weights: Path | None = None,
     dask: str | None = None,
     boards: Path | None = None,
+    search: Mapping[str, list[bool] | None] | None = None,
 ) -> dict[str, Any]:
     """Detect people in every image of ``images``; record them in ``out`` and the tables.
 
@@ -87,6 +91,9 @@ def detect_flow(
     boards
         Where the registration stage found the GCP boards (``gcp_boards.csv`` of the sfm
         flow): the detections on them are listed (:mod:`damwatch.detect.boards`).
+    search
+        Image file name → the tiles of its sliced pass to run (``zone_tiles_task``); an
+        image not named, or ``None``, has every tile searched.
 
     Returns
     -------
@@ -94,7 +101,9 @@ def detect_flow(
         ``labels`` (the YOLO files with scores, for ``localise``), ``detections`` (count),
         ``images``, ``skipped`` (image → reason), ``model``, ``seconds_per_image``,
         ``cached`` (how many images' results came from the task cache), and with
-        ``boards`` ``on_gcp_boards`` (``image, line, gcp, score`` per detection on one).
+        ``boards`` ``on_gcp_boards`` (``image, line, gcp, score`` per detection on one);
+        ``tiles`` with ``search``: ``images`` with zone tiles, their tiles ``searched`` and
+        ``skipped`` (outside every fence zone).
     """
     p = params or Params()
     outputs = DetectOutputs(out)
@@ -109,7 +118,10 @@ def detect_flow(
     t0 = time.perf_counter()
     threads = torch.get_num_threads()
     try:
-        gathered = _detect_images.with_options(task_runner=task_runner(dask))(files, path, p.detect.predict)
+        masks = [(search or {}).get(f.name) for f in files]
+        gathered = _detect_images.with_options(task_runner=task_runner(dask))(
+            files, path, p.detect.predict, masks
+        )
     finally:
         torch.set_num_threads(threads)
     seconds = time.perf_counter() - t0
@@ -123,6 +135,13 @@ def detect_flow(
     extra: dict[str, Any] = {"epoch": epoch, "task_runner": dask or "threads", "cached": gathered.cached}
     if boards is not None:
         extra["on_gcp_boards"] = detections_on_boards(dets, read_board_sightings(boards))
+    if search is not None:
+        known = [m for m in masks if m is not None]
+        extra["tiles"] = {
+            "images": len(known),  # the others: every tile, their pose or surface unknown
+            "searched": sum(map(sum, known)),
+            "skipped": sum(len(m) - sum(m) for m in known),
+        }
     rows, summary = record_detections(
         outputs, dets, sizes, skipped, path, seconds, p.detect.predict, p.provenance(), extra=extra
     )

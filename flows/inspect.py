@@ -28,6 +28,8 @@ from damwatch import store
 from damwatch.atomic import write_json_atomic
 from damwatch.damconfig import DamConfig, load_dam_config
 from damwatch.dataset import DamData, InspectionOutputs
+from damwatch.detect.data import IMAGE_SUFFIXES
+from damwatch.detect.weights import resolve_weights
 from damwatch.errors import ConfigError, DamwatchError
 from damwatch.params import Params, load_params
 from damwatch.report import write_report
@@ -36,6 +38,7 @@ from flows.detect import detect_flow
 from flows.localise import localise_flow
 from flows.sfm import sfm_flow
 from flows.thermal import seepage_trend, thermal_detect_flow
+from tasks.detect import zone_tiles_task
 
 __all__ = [
     "dam_configs",
@@ -78,6 +81,20 @@ def _no_transform(dam: InspectionOutputs, epoch: str) -> ConfigError:
         f"{epoch}: no GCPs seen in this flight and no current transform for dam '{dam.dam}' in "
         f"{dam.path}; inspect a flight with GCPs first (it fits the transform later flights use)"
     )
+
+
+def _zone_tiles(
+    images: Path, transform: Path | None, surface: Path | None, cfg: DamConfig, p: Params
+) -> dict[str, list[bool] | None] | None:
+    """Per image, the tiles that can show a fence zone (``detect.predict.zone_tiles_only``),
+    where the transform, a surface model and zones are known; ``None``: search them all."""
+    pp = p.detect.predict
+    if not (pp.zone_tiles_only and pp.sliced and cfg.fence_zones and surface is not None and transform):
+        return None
+    files = sorted(f for f in images.iterdir() if f.suffix.lower() in IMAGE_SUFFIXES)
+    weights = resolve_weights(pp.weights)
+    masks = zone_tiles_task(files, transform, surface, list(cfg.fence_zones), weights, p)
+    return {f.name: m for f, m in zip(files, masks, strict=True)}
 
 
 def _choose_transform(sfm: dict[str, Any], dam: InspectionOutputs, epoch: str) -> tuple[Path, str]:
@@ -179,11 +196,14 @@ def inspect_flow(
         lambda: detect_flow(
             flight.images(), run.detect.path, p, dam=cfg.name, epoch=epoch, tables=dam.tables, dask=dask,
             boards=run.sfm.gcp_boards if run.sfm.gcp_boards.is_file() else None,
+            search=_zone_tiles(flight.images(), transform, surface, cfg, p),
         ),
     )  # fmt: skip
     if detected is not None:
         stages["detect"] |= {k: detected[k] for k in ("model", "images", "detections", "seconds_per_image")}
         stages["detect"]["on_gcp_boards"] = len(detected.get("on_gcp_boards", []))
+        if "tiles" in detected:
+            stages["detect"]["tiles"] = detected["tiles"]
         if not detected["images"]:  # a stage that read nothing failed
             stages["detect"] |= {
                 "status": "failed",

@@ -16,6 +16,7 @@ import torch
 from prefect import task
 
 from damwatch.atomic import write_json_atomic
+from damwatch.damconfig import FenceZone
 from damwatch.detect.data import load_image, read_folds
 from damwatch.detect.evaluate import evaluate_images, evaluation_doc
 from damwatch.detect.fit import fit_detector
@@ -25,12 +26,17 @@ from damwatch.detect.model import DetectionModel
 from damwatch.detect.predict import ModelPredictor
 from damwatch.detect.sources import read_dataset
 from damwatch.detect.weights import load_model, model_hash, read_sidecar
-from damwatch.errors import ConfigError, InputFileError
-from damwatch.params import DetectParams, PredictParams
+from damwatch.detect.zones import frame_tiles_to_search, zone_outlines
+from damwatch.errors import ConfigError, ImageMetadataError, InputFileError
+from damwatch.fence.zones import Fence
+from damwatch.ingest.dji import read_dji_metadata
+from damwatch.params import DetectParams, Params, PredictParams
+from damwatch.transform.io import read_transform
 from tasks.caching import RESULT_SERIALIZER, cache_key_ignoring, code_hash, content_cache_key, task_cache_key
 from tasks.retry import RETRY_TRANSIENT
+from tasks.surface import surface_model
 
-__all__ = ["detect_task", "detect_workdir", "train_task"]
+__all__ = ["detect_task", "detect_workdir", "train_task", "zone_tiles_task"]
 
 EVAL_CONF = 0.001
 """Score threshold when scoring a model (the whole PR curve, as COCO evaluates)."""
@@ -55,9 +61,12 @@ def _model(weights: str, digest: str) -> tuple[DetectionModel, dict[str, Any]]:
     persist_result=True,
     result_serializer=RESULT_SERIALIZER,
 )
-def detect_task(image: Path, weights: Path, params: PredictParams) -> dict[str, Any]:
+def detect_task(
+    image: Path, weights: Path, params: PredictParams, search: list[bool] | None = None
+) -> dict[str, Any]:
     """Detect people in one image (the fan-out unit: one task per image, cached by the
-    image's and the weights' contents and the settings).
+    image's and the weights' contents and the settings). ``search``: the tiles to run
+    (:func:`zone_tiles_task`), ``None``: all.
 
     Runs torch on one thread, so that a task gives the same bits wherever it runs (here,
     beside other tasks in threads, or on a Dask worker).
@@ -86,9 +95,50 @@ def detect_task(image: Path, weights: Path, params: PredictParams) -> dict[str, 
             tile=params.tile or imgsz,
             overlap_ratio=params.overlap,
             full_frame=params.full_frame,
+            search=search,
         )
     _, h, w = frame.shape
     return {"image": image.name, "width": w, "height": h, "detections": dets.double().tolist()}
+
+
+@task(name="zone-tiles", persist_result=False)
+def zone_tiles_task(
+    images: list[Path],
+    transform_json: Path,
+    surface_file: Path,
+    zones: list[FenceZone],
+    weights: Path,
+    params: Params,
+) -> list[list[bool] | None]:
+    """Per image, the tiles of the sliced pass that can show someone in a fence zone
+    (:func:`damwatch.detect.zones.frame_tiles_to_search`); ``None`` where it cannot tell."""
+    pp, loc = params.detect.predict, params.localise
+    tile = pp.tile or int(read_sidecar(weights)["imgsz"])
+    transform, _, _ = read_transform(transform_json)
+    surface = surface_model(
+        surface_file, cell_m=loc.surface_cell_m, fill_distance_m=loc.surface_fill_distance_m
+    )
+    outlines = zone_outlines(Fence.from_zones(zones).zones, surface)
+    out: list[list[bool] | None] = []
+    for image in images:
+        try:
+            meta = read_dji_metadata(image)
+        except ImageMetadataError:
+            out.append(None)
+            continue
+        out.append(
+            frame_tiles_to_search(
+                image,
+                meta,
+                transform,
+                outlines,
+                tile=tile,
+                overlap=pp.overlap,
+                lever_arm_m=params.ingest.lever_arm_m,
+                gnss_sigma_m=(loc.gnss_horizontal_m, loc.gnss_vertical_m),
+            )
+        )
+    return out
 
 
 @task(

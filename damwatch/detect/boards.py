@@ -66,8 +66,8 @@ def read_board_sightings(path: Path) -> dict[str, list[tuple[str, float, float]]
     if missing:
         raise InputFileError(path, f"no column {', '.join(missing)} (need {', '.join(BOARD_COLUMNS)})")
     out: dict[str, list[tuple[str, float, float]]] = {}
-    for r in table.itertuples(index=False):
-        out.setdefault(str(r.image), []).append((str(r.gcp), float(r.u_px), float(r.v_px)))
+    for gcp, image, u, v in zip(table["gcp"], table["image"], table["u_px"], table["v_px"], strict=True):
+        out.setdefault(str(image), []).append((str(gcp), float(u), float(v)))
     return out
 
 

@@ -7,7 +7,7 @@ image that cannot be read is skipped and named with the reason; the others are s
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -50,9 +50,11 @@ def predict_image(
     tile: int = 640,
     overlap_ratio: float = 0.2,
     full_frame: bool = True,
+    search: Sequence[bool] | None = None,
 ) -> Tensor:
     """Detections ``(n, 6)`` in the pixels of ``image (3, H, W)``: letterboxed to ``imgsz``
-    (``sliced=False``) or in ``tile`` px tiles, optionally with a full-frame pass."""
+    (``sliced=False``) or in ``tile`` px tiles (those ``search`` flags, if given),
+    optionally with a full-frame pass."""
     if sliced:
         return sliced_predict(
             image,
@@ -61,6 +63,7 @@ def predict_image(
             overlap_ratio=overlap_ratio,
             full_frame=full_frame,
             full_frame_size=imgsz,
+            search=search,
         )
     boxed, lb = letterbox(image, (imgsz, imgsz))
     dets = predictor(boxed[None])[0].clone()

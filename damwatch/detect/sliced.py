@@ -12,7 +12,7 @@ which mends a person cut by a tile edge in one tile and whole in the next).
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 
 import torch
 from torch import Tensor
@@ -107,6 +107,7 @@ def sliced_predict(
     merge_thres: float = 0.5,
     merge_metric: str = "ios",
     merge_mode: str = "nmm",
+    search: Sequence[bool] | None = None,
 ) -> Tensor:
     """Detections ``(k, 6)`` in frame pixels of ``image (3, H, W)`` (float, 0–1).
 
@@ -124,6 +125,14 @@ def sliced_predict(
         Also run the whole frame letterboxed to ``full_frame_size`` (default ``tile``).
     merge_thres, merge_metric, merge_mode
         Of :func:`merge_detections`.
+    search
+        One flag per tile of :func:`tiles` (of the padded frame): the tiles to run; ``None``:
+        all (e.g. :func:`damwatch.detect.zones.tiles_to_search`).
+
+    Raises
+    ------
+    ValueError
+        ``search`` does not have one flag per tile.
     """
     _, h, w = image.shape
     if h < tile or w < tile:  # pad to a whole tile (right and bottom: coordinates stay)
@@ -131,6 +140,10 @@ def sliced_predict(
         padded[:, :h, :w] = image
         image = padded
     origins = tiles(image.shape[1], image.shape[2], tile, overlap_ratio)
+    if search is not None:
+        if len(search) != len(origins):
+            raise ValueError(f"{len(search)} search flags for the frame's {len(origins)} tiles")
+        origins = [o for o, keep in zip(origins, search, strict=True) if keep]
     found: list[Tensor] = []
     for start in range(0, len(origins), batch):
         chunk = origins[start : start + batch]

@@ -68,7 +68,9 @@ class GcpMarker:
         """The whole printed board's corners (the black square and its white margin), in
         the order of :meth:`corners_m`, local frame, shape (4, 3), metres."""
         c = np.asarray(self.center_m)
-        return c + (self.corners_m() - c) * ((_MODULES + 2 * _MARGIN_MODULES) / _MODULES)
+        return np.asarray(
+            c + (self.corners_m() - c) * ((_MODULES + 2 * _MARGIN_MODULES) / _MODULES), dtype=np.float64
+        )
 
 
 def layout_gcps(geometry: DamGeometry, count: int, size_m: float) -> list[GcpMarker]:
