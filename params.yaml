@@ -223,7 +223,7 @@ detect:                     # pedestrian detector (issues 12, 24); the shipped m
   scale: n                  # n | s
   box_loss: wiou3           # ciou | wiou3 (Wise-IoU v3)
   imgsz: 320                # training input side and inference tile, px, multiple of 32 (paper: 960 on a GPU)
-  epochs: 30                # (paper: 200)
+  epochs: 20                # (paper: 200)
   batch: 16
   lr0: 0.01                 # SGD (paper: 0.01, weight decay 0.0005)
   lrf: 0.01                 # final lr = lr0 · lrf (linear decay)

@@ -48,37 +48,65 @@ configure_prefect()
 
 
 def fence_scores(
-    out: LocaliseOutputs, owner: dict[str, str], people: pd.DataFrame, distractors: pd.DataFrame, fence: Fence
+    out: LocaliseOutputs, owner: dict[str, str], truth: pd.DataFrame, fence: Fence, reach_m: float = 1.5
 ) -> dict[str, Any]:
-    """The share of people in alarm zones alerted, and the alerts on nobody."""
+    """The people in alarm zones alerted (within ``reach_m`` of where they stand), the
+    inside alerts on people on allowed ground, and every alert on nobody with its cause."""
+    people = truth[truth["kind"] == "person"]
     targets = pd.read_csv(out.table("targets", ".csv"))
     alerts = pd.read_csv(out.table("alerts", ".csv"))
     seen = {owner[t] for t in targets["target_id"] if t in owner}
+    where = {r.id: (r.X, r.Y) for r in people.itertuples()}
     rule = dict(zip(people["id"], fence.locate(people[["X", "Y", "Z"]].to_numpy()).rule, strict=True))
     in_alarm = {p for p in seen if rule.get(p) == "alarm"}
     every_in_alarm = {p for p, r in rule.items() if r == "alarm"}
     inside = alerts[(alerts["status"] == "inside") & (alerts["rule"] == "alarm")]
-    alerted = {owner[t] for t in inside["target_id"] if t in owner}
+    alerted = set()
+    for a in inside.itertuples():
+        person = owner.get(a.target_id)
+        if person is not None and np.hypot(a.X - where[person][0], a.Y - where[person][1]) <= reach_m:
+            alerted.add(person)
+    on_allowed = {p for p in seen if rule.get(p) == "allowed"}
+    allowed_inside = alerts[
+        (alerts["status"] == "inside") & alerts["target_id"].map(lambda t: owner.get(t) in on_allowed)
+    ]
     on_nobody = alerts[alerts["kind"].eq("person") & ~alerts["target_id"].isin(owner)]
-    dpos = distractors[["X", "Y"]].to_numpy()
-    near = (
-        np.hypot(
-            on_nobody["X"].to_numpy()[:, None] - dpos[None, :, 0],
-            on_nobody["Y"].to_numpy()[:, None] - dpos[None, :, 1],
-        ).min(axis=1)
-        < 2.0
-        if len(on_nobody) and len(dpos)
-        else np.zeros(len(on_nobody), bool)
-    )
+    causes = truth[truth["kind"].isin(["person", "distractor", "gcp"])]
+    false_alerts = []
+    for a in on_nobody.itertuples():
+        d = np.hypot(causes["X"].to_numpy() - a.X, causes["Y"].to_numpy() - a.Y)
+        k = int(np.argmin(d)) if len(d) else -1
+        near = k >= 0 and d[k] <= 2.0
+        false_alerts.append(
+            {
+                "image": a.image,
+                "target_id": a.target_id,
+                "zone": a.zone,
+                "rule": a.rule,
+                "status": a.status,
+                "X": round(float(a.X), 2),
+                "Y": round(float(a.Y), 2),
+                "cause": str(causes["kind"].iloc[k]) if near else "nothing within 2 m",
+                "cause_id": str(causes["id"].iloc[k]) if near else None,
+                "distance_m": round(float(d[k]), 2) if k >= 0 else None,
+            }
+        )
+    by_cause: dict[str, int] = {}
+    for f in false_alerts:
+        by_cause[f["cause"]] = by_cause.get(f["cause"], 0) + 1
     return {
         "people_in_alarm_zones": len(every_in_alarm),
         "seen_in_alarm_zones": len(in_alarm),
         "alerted_in_alarm_zones": len(in_alarm & alerted),
-        "share_alerted": len(in_alarm & alerted) / len(every_in_alarm) if every_in_alarm else None,
+        "not_alerted": sorted(in_alarm - alerted),
+        "alarm_reach_m": reach_m,
+        "share_alerted": len(in_alarm & alerted) / len(in_alarm) if in_alarm else None,
+        "people_on_allowed_ground": len(on_allowed),
+        "inside_alerts_on_allowed_people": len(allowed_inside),
         "alerts": len(alerts),
         "false_alerts": len(on_nobody),
-        "false_alerts_near_distractors": int(near.sum()),
-        "false_alerts_elsewhere": int((~near).sum()),
+        "false_alerts_by_cause": by_cause,
+        "false_alert_list": false_alerts,
     }
 
 
@@ -139,7 +167,7 @@ def main() -> None:
                     "recall_by_size": recall_by_size(m.boxes),
                     "seconds_per_image": summary["detect"]["seconds_per_image"],
                 }
-            row["fence"] = fence_scores(out, owner, people, distractors, fence)
+            row["fence"] = fence_scores(out, owner, truth[truth["epoch"] == epoch.id], fence)
             runs[source] = row
             print(source, row, flush=True)
     side = read_sidecar(weights)

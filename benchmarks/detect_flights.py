@@ -49,6 +49,7 @@ from damwatch.camera import Pose, project
 from damwatch.dataset import DamData
 from damwatch.detect.boards import covering
 from damwatch.detect.data import load_image
+from damwatch.detect.fuse import fold_batch_norms
 from damwatch.detect.infer import predict_image
 from damwatch.detect.output import write_yolo_predictions
 from damwatch.detect.predict import ModelPredictor
@@ -58,8 +59,15 @@ from damwatch.localise.detections import read_yolo_labels
 from damwatch.params import Params, load_params
 from damwatch.synth.twin import build_world, gcp_observations, plan_epoch, write_twin
 
-DEFAULT_FLIGHTS = ["case1:tiny:41", "case1:tiny:42", "case2:tiny:43", "case2:tiny:44", "case1:tiny:45:4056"]
-"""Seeds no test, demo or training set uses; the last at the camera's native width."""
+DEFAULT_FLIGHTS = [
+    "case1:tiny:41",
+    "case1:tiny:42",
+    "case2:tiny:43",
+    "case2:tiny:44",
+    "case1:tiny:45:4056",
+    "case2:tiny:46:4056",
+]
+"""Seeds no test, demo or training set uses; the last two at the camera's native width."""
 
 
 def flight_params(params: Params, spec: str) -> Any:
@@ -99,7 +107,7 @@ def detect_flight(images: list[Path], labels: Path, weights: Path, params: Param
     """Run the detector on every frame as ``detect.predict`` says; write the label files;
     the seconds each frame took (reading included)."""
     pp = params.detect.predict
-    model, side = load_model(weights), read_sidecar(weights)
+    model, side = fold_batch_norms(load_model(weights)), read_sidecar(weights)
     imgsz = int(side["imgsz"])
     predictor = ModelPredictor(model, pp.conf_thres, pp.iou_thres, pp.max_det)
     labels.mkdir(parents=True, exist_ok=True)
@@ -190,10 +198,8 @@ def main() -> None:
     for spec in args.flights:
         synth = flight_params(params, spec)
         twin = DamData(args.work / spec.replace(":", "-"))
-        t0 = time.perf_counter()
         if not twin.truth.synth.is_file():
             write_twin(twin.path, synth)
-        render_s = time.perf_counter() - t0
         epoch = twin.epoch(twin.epoch_ids()[0])
         records = read_cameras(epoch.images()).records
         images = sorted(r.path for r in records)
@@ -207,7 +213,6 @@ def main() -> None:
             "flight": spec,
             "frames": len(images),
             "frame_px": list(next(iter(sizes.values()))),
-            "render_s": round(render_s, 1),
             "people_visible": int(truth["id"].nunique()),
             "damwatch": score_flight(labels, truth, sizes, alike)
             | {"seconds_per_frame": float(np.mean(seconds)), "seconds_max": float(np.max(seconds))},

@@ -1035,7 +1035,7 @@ class DetectParams(_Section):
     scale: Literal["n", "s"] = "n"
     box_loss: Literal["ciou", "wiou3"] = "wiou3"
     imgsz: int = Field(320, ge=32, le=4096, multiple_of=32)
-    epochs: int = Field(30, ge=1, le=1000)
+    epochs: int = Field(20, ge=1, le=1000)
     batch: int = Field(16, ge=1, le=512)
     lr0: float = Field(0.01, gt=0, le=1)
     lrf: float = Field(0.01, gt=0, le=1)

@@ -888,6 +888,7 @@ def detect_predict(
     import time
 
     from damwatch.dataset import DetectOutputs
+    from damwatch.detect.fuse import fold_batch_norms
     from damwatch.detect.infer import predict_folder
     from damwatch.detect.predict import ModelPredictor
     from damwatch.detect.weights import load_model, read_sidecar
@@ -899,7 +900,7 @@ def detect_predict(
     p = params.detect.predict
     p = _with_options(p, sliced=sliced)
     path = _weights(weights, params)
-    model, side = load_model(path), read_sidecar(path)
+    model, side = fold_batch_norms(load_model(path)), read_sidecar(path)
     imgsz = int(side["imgsz"])
     outputs = DetectOutputs(out)
     t0 = time.perf_counter()

@@ -211,7 +211,13 @@ def _detection_lines(out: DemoOutputs, run: EpochRun, stage: dict[str, Any]) -> 
         f"{stage['detections']}: {len(m.owner)} of the {len(m.boxes)} true boxes at IoU 0.5, precision "
         f"{precision}; {stage.get('on_gcp_boards', 0)} on GCP boards",
         f"  recall by person height: {by_size or 'no people'}",
-    ]
+    ] + ([_tiles_line(stage["tiles"])] if "tiles" in stage else [])
+
+
+def _tiles_line(tiles: dict[str, int]) -> str:
+    """How much of the frames the detector searched (the rest shows no fence zone)."""
+    every = tiles["searched"] + tiles["skipped"]
+    return f"  tiles searched: {tiles['searched']} of {every} (the others show no fence zone)"
 
 
 def _not_done(stage: dict[str, Any]) -> str:

@@ -20,6 +20,7 @@ from damwatch.damconfig import FenceZone
 from damwatch.detect.data import load_image, read_folds
 from damwatch.detect.evaluate import evaluate_images, evaluation_doc
 from damwatch.detect.fit import fit_detector
+from damwatch.detect.fuse import fold_batch_norms
 from damwatch.detect.infer import predict_image
 from damwatch.detect.kfold import image_keys
 from damwatch.detect.model import DetectionModel
@@ -50,8 +51,9 @@ def detect_workdir(cache_root: Path, stage: str, inputs: dict[str, Any]) -> Path
 
 @lru_cache(maxsize=2)
 def _model(weights: str, digest: str) -> tuple[DetectionModel, dict[str, Any]]:
-    """A model loaded once per process (and per weights file's contents)."""
-    return load_model(weights), read_sidecar(weights)
+    """A model loaded once per process (and per weights file's contents), its batch norms
+    folded for inference."""
+    return fold_batch_norms(load_model(weights)), read_sidecar(weights)
 
 
 @task(

@@ -316,3 +316,30 @@ def test_onnx_predictor_errors(tmp_path: Path, exported: Any) -> None:
     pred = OnnxPredictor(res.onnx, threads=1)
     with pytest.raises(ConfigError, match=r"exported for \(N, 3, 64, 64\)"):
         pred(torch.zeros(1, 3, 96, 96))
+
+
+@pytest.mark.parametrize("variant", ["yolov8", "dam"])
+def test_folded_batch_norms_give_the_same_predictions(variant: str) -> None:
+    """Folding each Conv's batch norm (with running statistics far from identity) changes
+    the predictions by float rounding only, and leaves the trained model as it was."""
+    from torch import nn
+
+    from damwatch.detect.fuse import fold_batch_norms
+    from damwatch.detect.model import build_model
+
+    model = build_model(variant, "n", 1, seed=0).eval()
+    gen = torch.Generator().manual_seed(1)
+    for m in model.modules():
+        if isinstance(m, nn.BatchNorm2d):
+            n = m.num_features
+            m.running_mean.copy_(torch.rand(n, generator=gen) - 0.5)
+            m.running_var.copy_(torch.rand(n, generator=gen) + 0.5)
+            m.weight.data.copy_(torch.rand(n, generator=gen) + 0.5)
+    folded = fold_batch_norms(model)
+    x = torch.rand(2, 3, 128, 128, generator=gen)
+    with torch.no_grad():
+        want, got = model.predict(x), folded.predict(x)
+    assert torch.allclose(got, want, rtol=1e-4, atol=1e-3)
+    n_bn = sum(isinstance(m, nn.BatchNorm2d) for m in model.modules())
+    assert sum(isinstance(m, nn.BatchNorm2d) for m in folded.modules()) < n_bn // 2
+    assert sum(isinstance(m, nn.BatchNorm2d) for m in model.modules()) == n_bn  # the original untouched
