@@ -17,7 +17,8 @@ same tiles as damwatch's sliced pass (``tile``, ``overlap``; origins as
 by class-agnostic NMS at IoU 0.5; YOLO label lines with scores in
 ``OUT/<flight>/labels/`` and the mean seconds per frame (reading included) in
 ``OUT/<flight>/timing.json``, for ``benchmarks/detect_flights.py --external``.
-``latency``: one random 4056 × 3040 frame, sliced the same way, median of 3 after a warm-up.
+``latency``: the ``--images`` frames (reading included; else one random 4056 × 3040 frame
+three times), sliced the same way, after a warm-up.
 """
 
 from __future__ import annotations
@@ -73,6 +74,11 @@ def sliced(model, frame: np.ndarray, tile: int, overlap_ratio: float, conf: floa
     return d
 
 
+def path_is_random(paths: list[Path | None]) -> bool:
+    """Whether the latency frame is the random one (then timed three times)."""
+    return paths == [None]
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=(__doc__ or "").splitlines()[0])
     sub = ap.add_subparsers(dest="cmd", required=True)
@@ -95,6 +101,8 @@ def main() -> None:
         p.add_argument("--threads", type=int, default=os.cpu_count() or 1)
         if name == "predict":
             p.add_argument("--work", type=Path, required=True)
+        else:
+            p.add_argument("--images", type=Path, nargs="*", default=[], help="frames (default: one random)")
     a = ap.parse_args()
     from ultralytics import YOLO
 
@@ -109,19 +117,20 @@ def main() -> None:
     torch.set_num_threads(a.threads)
     model = YOLO(a.weights)
     if a.cmd == "latency":
-        frame = np.random.default_rng(0).integers(0, 256, (3040, 4056, 3), dtype=np.uint8)
-        sliced(model, frame, a.tile, a.overlap, a.conf, a.batch)
+        paths = a.images or [None]
+
+        def frame_of(path: Path | None) -> np.ndarray:
+            if path is None:
+                return np.random.default_rng(0).integers(0, 256, (3040, 4056, 3), dtype=np.uint8)
+            return cv2.imread(str(path))
+
+        sliced(model, frame_of(paths[0]), a.tile, a.overlap, a.conf, a.batch)  # warm-up
         runs = []
-        for _ in range(3):
+        for path in paths * (3 if path_is_random(paths) else 1):
             t0 = time.perf_counter()
-            sliced(model, frame, a.tile, a.overlap, a.conf, a.batch)
+            sliced(model, frame_of(path), a.tile, a.overlap, a.conf, a.batch)
             runs.append(time.perf_counter() - t0)
-        doc = {
-            "seconds_per_frame": statistics.median(runs),
-            "runs": runs,
-            "tile": a.tile,
-            "threads": a.threads,
-        }
+        doc = {"seconds": runs, "median_s": statistics.median(runs), "tile": a.tile, "threads": a.threads}
         a.out.parent.mkdir(parents=True, exist_ok=True)
         a.out.write_text(json.dumps(doc, indent=2) + "\n")
         print(doc)
