@@ -130,7 +130,7 @@ stages:
       - data/models/metrics.csv:
           cache: false
           x: epoch
-          y: [loss, val_map50]
+          y: loss
   evaluate:
     cmd: damwatch detect evaluate --weights data/models/detector.safetensors --data data/detector/test
       --out data/models/evaluation.json
@@ -169,3 +169,9 @@ stages:
           cache: false
       - data/models/evaluation_pr.svg:
           cache: false
+
+plots:  # the training curve beside the validation curve (dvc plots show)
+  - training and validation per epoch:
+      x: epoch
+      y:
+        data/models/metrics.csv: [loss, val_map50]

@@ -65,9 +65,8 @@ DEFAULT_FLIGHTS = [
     "case2:tiny:43",
     "case2:tiny:44",
     "case1:tiny:45:4056",
-    "case2:tiny:46:4056",
 ]
-"""Seeds no test, demo or training set uses; the last two at the camera's native width."""
+"""Seeds no test, demo or training set uses; the last at the camera's native width."""
 
 
 def flight_params(params: Params, spec: str) -> Any:
