@@ -1,15 +1,21 @@
 """The twin's detector-dataset mode: many varied square crops with people, in YOLO layout.
 
-Each image is a square crop of a (resampled) DJI H20T wide or zoom frame, taken from a
-random viewpoint over one of the paper's dams and rendered by the twin's ray caster. What
-varies from image to image, each drawn from the seed:
+Each image is a square crop of a DJI H20T frame as a flight takes it, over one of the
+paper's dams, rendered by the twin's ray caster. What varies from image to image, each
+drawn from the seed:
 
-* the dam (``case1`` / ``case2``, each scene built once), the aim point (a ground point
-  near the dam in 85 % of images, anywhere on the scene otherwise);
-* the camera: height 15–150 m above the ground under it (log-uniform), pitch from nadir
-  to −30°, any azimuth; the focal length in pixels (wide camera resampled, or the zoom
-  camera at one of :data:`ZOOM_FOCALS_MM` resampled) chosen so that a standing person
-  at the aim point would be 4–150 px tall (log-uniform, at most 0.6 × ``imgsz``);
+* the dam (``case1`` / ``case2``, each scene built once), the aim point (a GCP board's
+  centre in :data:`BOARD_AIM_FRACTION` of images, else a ground point near the dam in
+  85 %, anywhere on the scene otherwise);
+* the capture (:data:`CAPTURE_MIX`), as :mod:`damwatch.synth.flight` flies them: nadir
+  (:data:`NADIR_HEIGHT_M` above the crest, the aim point anywhere in the frame's middle),
+  high (:data:`HIGH_HEIGHT_M`), oblique (:data:`OBLIQUE_HEIGHT_M`, pitch
+  :data:`OBLIQUE_PITCH_DEG`, looking at the aim point) — the wide camera, its frame at
+  native 4056 × 3040 px or halved or quartered (:data:`FRAME_SCALES`) — or an inspection
+  shot of the zoom camera from the laser's distances (:data:`INSPECTION_DISTANCE_M`,
+  elevation :data:`INSPECTION_ELEVATION_DEG`) at a setting of :data:`ZOOM_FOCALS_MM` where
+  a person there is 16 px to 0.6 × ``imgsz`` tall; the crop cut round the aim point's
+  pixel in most images, anywhere in the frame otherwise;
 * the light (sun elevation 20–75°, any bearing, ambient 0.2–0.5; people and
   distractors cast shadows from that sun), the exposure (×0.7–1.4, log-uniform) and
   the light's colour temperature against the camera's 5500 K white balance
@@ -19,8 +25,9 @@ varies from image to image, each drawn from the seed:
   in drawn clothes (:class:`~damwatch.synth.objects.Clothing`: hi-vis workers, casual
   tops and trousers of distinct colours, hair or hard hats), where the camera looks
   (more often on the crest, slopes, toe and banks), some in groups or behind a
-  distractor; posts, bushes and boulders in ~80 % of images; GCP boards on the crest in
-  some.
+  distractor; posts, bushes and boulders in ~80 % of images; the dam's GCP boards on
+  the crest in every image, at one of :data:`BOARD_SIZES_M` — unlabelled look-alikes,
+  listed in ``boards.csv``.
 
 The pixels round each person and distractor and its shadow are supersampled (4 or 9
 jittered rays averaged in linear light, :func:`damwatch.synth.render.supersample_map`);
@@ -33,6 +40,7 @@ Layout (``OUT`` is the folder given)::
     OUT/data.yaml                       Ultralytics dataset file (absolute ``path``)
     OUT/meta.csv                        one row per image: camera, light, counts, box sizes
     OUT/boxes.csv                       one row per labelled person: box, visibility, truth
+    OUT/boards.csv                      one row per GCP board seen: its box (not a label)
     OUT/summary.json                    counts and the person-size distribution
 
 Boxes are those of the person's visible pixels (:func:`damwatch.synth.twin.person_boxes`,
