@@ -392,20 +392,65 @@ def _refresh_bucket(
 
 
 def run_query(root: str | Path, sql: str, parameters: dict[str, Any] | None = None) -> pd.DataFrame:
-    """Run SQL over the tables under ``root`` (see :func:`connect`); the result as a DataFrame.
+    """Run one read-only query over the tables under ``root`` (see :func:`connect`); the
+    result as a DataFrame.
+
+    The query runs in a sandbox: it must be a single ``SELECT`` (``WITH``, ``DESCRIBE``,
+    ``SUMMARIZE``, ``SHOW`` and ``EXPLAIN`` included), and once the views are made DuckDB's
+    file access is limited to the tables folder (``enable_external_access`` off,
+    ``allowed_directories`` the root, the configuration locked), so a query reads the
+    tables and nothing else and writes nothing: no ``read_csv('/etc/passwd')``, ``COPY``,
+    ``ATTACH``, ``INSTALL`` or ``SET``. The caller writes the result where it is told.
 
     Raises
     ------
     QueryError
-        DuckDB refused the query (its message, on one line).
+        Not a single SELECT, or DuckDB refused the query (its message, on one line).
     """
+    _check_read_only(sql)
     con = connect(root, referenced_tables(sql))
     try:
+        _lock_down(con, Path(root))
         return con.execute(sql, parameters or {}).df()
+    except duckdb.PermissionException as exc:
+        message = " ".join(str(exc).split("\n")[0].split())
+        raise QueryError(f"query: {message}; damwatch query reads only the tables under {root}") from None
     except duckdb.Error as exc:
         raise QueryError("query: " + " ".join(str(exc).split())) from None
     finally:
         con.close()
+
+
+_READ_ONLY = {duckdb.StatementType.SELECT, duckdb.StatementType.EXPLAIN}
+
+
+def _check_read_only(sql: str) -> None:
+    """Refuse anything but one SELECT (or EXPLAIN) before a connection is made."""
+    try:
+        statements = duckdb.connect(":memory:").extract_statements(sql)
+    except duckdb.Error as exc:
+        raise QueryError("query: " + " ".join(str(exc).split())) from None
+    if len(statements) != 1:
+        raise QueryError(
+            f"query: give one SELECT statement, not {len(statements)}; damwatch query only reads the tables"
+        )
+    kind = statements[0].type
+    if kind not in _READ_ONLY:
+        what = "INSTALL or LOAD" if kind == duckdb.StatementType.LOAD else kind.name
+        raise QueryError(
+            f"query: {what} is not allowed; damwatch query only reads the tables "
+            "(one SELECT; write the result with --out FILE)"
+        )
+
+
+def _lock_down(con: duckdb.DuckDBPyConnection, root: Path) -> None:
+    """Limit a connection's file access to the tables folder, and lock its settings."""
+    folder = str(root.resolve()).rstrip("/") + "/"
+    con.execute("SET allowed_directories = $dirs", {"dirs": [folder]})
+    con.execute("SET enable_external_access = false")
+    con.execute("SET autoinstall_known_extensions = false")
+    con.execute("SET autoload_known_extensions = false")
+    con.execute("SET lock_configuration = true")
 
 
 def named_query(root: str | Path, name: str, **parameters: Any) -> pd.DataFrame:

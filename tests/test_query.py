@@ -155,6 +155,35 @@ def test_bad_queries_are_one_line_errors(tables: Path, tmp_path: Path) -> None:
         run_query(a_file, "SELECT 1")
 
 
+def test_a_query_reads_the_tables_and_nothing_else(tables: Path, tmp_path: Path) -> None:
+    outside = tmp_path / "secret.csv"
+    outside.write_text("a\n1\n")
+    written = tmp_path / "written.csv"
+    for sql, message in (
+        (f"SELECT * FROM read_csv('{outside}')", "Permission Error"),
+        (f"SELECT * FROM read_csv('{tables}/../secret.csv')", "Permission Error"),
+        ("SELECT * FROM glob('/etc/*')", "Permission Error"),
+        (f"COPY (SELECT * FROM alerts) TO '{written}'", "COPY is not allowed"),
+        (f"COPY (SELECT * FROM alerts) TO '{tables}/alerts/copy.csv'", "COPY is not allowed"),
+        (f"ATTACH '{tmp_path / 'other.duckdb'}' AS other", "ATTACH is not allowed"),
+        ("INSTALL httpfs", "INSTALL or LOAD is not allowed"),
+        ("SET enable_external_access = true", "SET is not allowed"),
+        ("CREATE TABLE t AS SELECT 1", "CREATE is not allowed"),
+        ("SELECT 1; SELECT 2", "one SELECT statement, not 2"),
+    ):
+        with pytest.raises(QueryError, match=message) as refused:
+            run_query(tables, sql)
+        assert "\n" not in str(refused.value), sql
+    assert not written.exists() and not (tables / "alerts" / "copy.csv").exists()
+    assert not (tmp_path / "other.duckdb").exists()
+    # the tables themselves, and ordinary SQL over them, still work
+    n = run_query(tables, "WITH a AS (SELECT dam FROM alerts) SELECT count(*) AS n FROM a")
+    assert n["n"].tolist() == [6]
+    part = store.part_files(tables, "alerts")[0]
+    assert len(run_query(tables, f"SELECT * FROM read_parquet('{part}')")) >= 1
+    assert not named_query(tables, "alerts_per_zone_per_month").empty
+
+
 def test_a_part_of_another_schema_version_is_refused(tables: Path) -> None:
     part = store.part_files(tables, "seepage")[0]
     t = pq.read_table(part)
@@ -221,6 +250,8 @@ def test_the_query_command(tables: Path, tmp_path: Path) -> None:
             "expected NAME=NUMBER",
         ),
         (["--named", "nope", "--tables", str(tables)], "no query named 'nope'"),
+        (["SELECT * FROM read_csv('/etc/passwd')", "--tables", str(tables)], "Permission Error"),
+        ([f"COPY alerts TO '{tmp_path / 'x.csv'}'", "--tables", str(tables)], "COPY is not allowed"),
     ):
         r = _cli(*args, cwd=tmp_path)
         assert r.returncode == 1 and r.stderr.startswith("damwatch: error: ") and message in r.stderr, (
