@@ -8,8 +8,10 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import yaml
 
 from damwatch.camera import Intrinsics, Pose, project
+from damwatch.detect.sources import read_dataset
 from damwatch.synth.detector import (
     COLOUR_TEMPERATURE_RANGE_K,
     EXPOSURE_RANGE,
@@ -170,6 +172,10 @@ def test_colour_temperature_gains() -> None:
 
 def test_meta_csv_records_the_light(tmp_path: Path) -> None:
     write_detector_dataset(tmp_path, n_images=3, imgsz=64, seed=2, val_fraction=0.0)
+    # no validation images: no empty folder (git would drop it) and no split naming one
+    assert sorted(p.name for p in (tmp_path / "images").iterdir()) == ["train"]
+    assert "val" not in yaml.safe_load((tmp_path / "data.yaml").read_text(encoding="utf-8"))
+    assert len(read_dataset(tmp_path).items) == 3
     with (tmp_path / "meta.csv").open(encoding="utf-8") as fh:
         meta = list(csv.DictReader(fh))
     for r in meta:

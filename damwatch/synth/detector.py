@@ -35,7 +35,7 @@ jittered rays averaged in linear light, :func:`damwatch.synth.render.supersample
 
 Layout (``OUT`` is the folder given)::
 
-    OUT/images/{train,val}/NNNNNN.jpg   RGB crops, imgsz × imgsz
+    OUT/images/{train,val}/NNNNNN.jpg   RGB crops, imgsz × imgsz (a split with no images: no folder)
     OUT/labels/{train,val}/NNNNNN.txt   ``0 cx cy w h`` per visible person, normalised; empty if none
     OUT/data.yaml                       Ultralytics dataset file (absolute ``path``)
     OUT/meta.csv                        one row per image: camera, light, counts, box sizes
@@ -1039,7 +1039,8 @@ def write_detector_dataset(
     out.mkdir(parents=True, exist_ok=True)
     data = DetectorData(out)
     _clear(data)
-    for split in data.SPLITS:
+    present = [split for split in data.SPLITS if split in splits]  # an empty folder is lost by git
+    for split in present:
         data.images(split).mkdir(parents=True, exist_ok=True)
         data.labels(split).mkdir(parents=True, exist_ok=True)
 
@@ -1088,7 +1089,7 @@ def write_detector_dataset(
     write_csv(data.boards, ["image", "split", "gcp", "x_min", "y_min", "x_max", "y_max"], board_rows)
     ultralytics = {
         "path": str(out.resolve()),
-        **{split: data.images(split).relative_to(out).as_posix() for split in data.SPLITS},
+        **{split: data.images(split).relative_to(out).as_posix() for split in present},
         "names": {0: "person"},
         "nc": 1,
     }

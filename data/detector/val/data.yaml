@@ -1,0 +1,5 @@
+path: /work/main/data/detector/val
+train: images/train
+names:
+  0: person
+nc: 1
