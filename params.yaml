@@ -169,6 +169,7 @@ thermal:                    # seepage: the stated criterion (damwatch/thermal/cr
   reflected_c: 23.0         # reflected apparent temperature, C (DJI default)
   humidity_pct: 70.0        # relative humidity, % (DJI default)
   distance_m: 25.0          # to the surface, m (DJI SDK's H20T limit)
+  plausible_c: [-60.0, 500.0]  # C: an image outside this (over 1 % of its pixels) is refused
   camera:                   # H20T thermal, 640x512 (damwatch.camera.h20t_thermal); scaled to smaller images
     width: 640
     height: 512

@@ -756,6 +756,10 @@ class ThermalParams(_Section):
         Relative humidity of the air, percent (DJI's default 70 %).
     distance_m
         Distance to the surface, metres (DJI's SDK accepts 1–25 m for the H20T).
+    plausible_c
+        The physical range of a surface temperature, °C (low, high): an image whose
+        pixels lie outside it (more than 1 % of them) is refused as damaged or misread;
+        fewer become no-data. The H20T measures −40 … 550 °C (low gain).
     camera
         See :class:`ThermalCameraParams`.
     """
@@ -776,7 +780,17 @@ class ThermalParams(_Section):
     reflected_c: float = Field(23.0, ge=-40.0, le=500.0)
     humidity_pct: float = Field(70.0, ge=0.0, le=100.0)
     distance_m: float = Field(25.0, gt=0.0, le=2000.0)
+    plausible_c: tuple[float, float] = (-60.0, 500.0)
     camera: ThermalCameraParams = ThermalCameraParams()
+
+    @model_validator(mode="after")
+    def _plausible_range(self) -> ThermalParams:
+        lo, hi = self.plausible_c
+        if not (-273.15 < lo < hi <= 3000.0):
+            raise ValueError(
+                f"plausible_c {list(self.plausible_c)}: give [low, high] °C with −273.15 < low < high"
+            )
+        return self
 
 
 class CompareParams(_Section):

@@ -602,3 +602,68 @@ def test_capture_time_zone_of_flir_is_the_recorded_one(tmp_path: Path) -> None:
     assert img.capture_time is not None
     assert img.capture_time.utcoffset() == timedelta(hours=-5)
     assert img.capture_time.replace(microsecond=0) == when
+
+
+# --------------------------------------------------------------------------- damaged values
+def _flir_info_offset(data: bytes) -> int:
+    """Where the test FLIR file's CameraInfo record starts (its model name lies at 0xD4)."""
+    return data.index(b"FLIR T-damwatch", data.index(b"FFF\x00")) - 0xD4
+
+
+def test_a_flir_time_offset_beyond_a_day_keeps_the_instant_in_utc(tmp_path: Path) -> None:
+    when = datetime(2023, 1, 2, 3, 4, 5, tzinfo=UTC)
+    write_flir_jpeg(tmp_path / "z.jpg", _field(), when=when, tz_minutes=-30000)  # ±500 h: damage
+    img = read_thermal(tmp_path / "z.jpg")
+    assert img.capture_time is not None and img.capture_time.utcoffset() == timedelta(0)
+    assert img.capture_time.replace(microsecond=0) == when
+
+
+def test_flir_constants_that_overflow_are_a_damaged_file(tmp_path: Path) -> None:
+    path = tmp_path / "f.jpg"
+    write_flir_jpeg(path, _field(), chunk=60000)
+    data = bytearray(path.read_bytes())
+    struct.pack_into("<f", data, _flir_info_offset(data) + 0x70, -1e30)  # alpha1: exp() overflows
+    path.write_bytes(bytes(data))
+    with pytest.raises(ThermalError, match="FLIR calibration constants give no temperature") as exc:
+        read_thermal(path)
+    assert _one_line(exc).startswith(str(path))
+    # in a folder, that image is skipped and named; the others are read
+    write_flir_jpeg(tmp_path / "g.jpg", _field(seed=3))
+    folder = read_thermal_folder(tmp_path)
+    assert [i.path.name for i in folder.images] == ["g.jpg"]
+    assert [s.path.name for s in folder.skipped] == ["f.jpg"]
+
+
+def test_implausible_temperatures_are_refused_and_a_few_become_no_data(tmp_path: Path) -> None:
+    path = tmp_path / "f.jpg"
+    write_flir_jpeg(path, _field(), chunk=60000)
+    data = bytearray(path.read_bytes())
+    at = _flir_info_offset(data) + 0x58  # R1 a thousandth: every pixel reads hundreds of °C hotter
+    struct.pack_into("<f", data, at, struct.unpack_from("<f", data, at)[0] / 1000.0)
+    path.write_bytes(bytes(data))
+    with pytest.raises(ThermalError, match=r"median of [\d.]+ °C, not an outdoor scene") as exc:
+        read_thermal(path)
+    assert _one_line(exc).startswith(str(path))
+
+    c = _field(seed=4).astype(np.float32)
+    c.flat[:40] = 900.0  # 40 of 3072 pixels (1.3 %): damage, not a scene
+    tifffile.imwrite(tmp_path / "hot.tif", c)
+    with pytest.raises(ThermalError, match=r"40 of 3072 pixels \(1.3%\) read as 900.0 … 900.0 °C, outside"):
+        read_thermal(tmp_path / "hot.tif")
+    c.flat[:40] = _field(seed=4).flat[:40]
+    c.flat[:5] = -120.0  # a few dead pixels: no data, the image kept
+    tifffile.imwrite(tmp_path / "few.tif", c)
+    img = read_thermal(tmp_path / "few.tif")
+    assert np.isnan(img.celsius.flat[:5]).all() and np.isfinite(img.celsius.flat[5:]).all()
+    # the range is the user's to set
+    wide = ThermalParams(plausible_c=(-150.0, 500.0))
+    assert np.isfinite(read_thermal(tmp_path / "few.tif", wide).celsius).all()
+    with pytest.raises(ValueError, match="plausible_c"):
+        ThermalParams(plausible_c=(50.0, -50.0))
+
+
+def test_capture_times_written_with_dashes(tmp_path: Path) -> None:
+    c = _field(seed=5).astype(np.float32)
+    for name, text in (("colons", "2020:06:23 15:17:15"), ("dashes", "2020-06-23 15:17:15")):
+        tifffile.imwrite(tmp_path / f"{name}.tif", c, metadata=None, extratags=[(306, "s", 0, text, True)])
+        assert read_thermal(tmp_path / f"{name}.tif").capture_time == datetime(2020, 6, 23, 15, 17, 15)

@@ -57,7 +57,7 @@ import os
 import struct
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
-from datetime import datetime, timedelta, timezone
+from datetime import UTC, datetime, timedelta, timezone
 from pathlib import Path
 from typing import Any, Literal
 
@@ -305,9 +305,9 @@ def read_thermal(path: str | Path, params: ThermalParams | None = None) -> Therm
     if len(data) < 8:
         raise ThermalError(path, f"only {len(data)} bytes: the file is empty or truncated; copy it again")
     if data[:4] in _TIFF_MAGIC:
-        return _read_tiff(path, data)
+        return _in_range(_read_tiff(path, data), p)
     if data[:2] == b"\xff\xd8":
-        return _read_jpeg(path, data, p)
+        return _in_range(_read_jpeg(path, data, p), p)
     if data[:8] == _PNG_MAGIC:
         return _read_png(path, data)
     raise ThermalError(
@@ -452,6 +452,38 @@ def _check_plausible(path: Path, celsius: NDArray[np.float32], scale: str) -> No
         )
 
 
+def _in_range(image: ThermalImage, p: ThermalParams) -> ThermalImage:
+    """The image, if its temperatures are physical: its median that of an outdoor scene
+    (``_PLAUSIBLE_C``) and at most 1 % of its pixels outside ``thermal.plausible_c`` (those
+    become no-data); else a :class:`ThermalError` naming the image."""
+    path, celsius = image.path, image.celsius
+    finite = np.isfinite(celsius)
+    n = int(finite.sum())
+    if n == 0:
+        raise ThermalError(path, "image has no valid temperature (all no-data)")
+    med = float(np.median(celsius[finite]))
+    if not _PLAUSIBLE_C[0] <= med <= _PLAUSIBLE_C[1]:
+        raise ThermalError(
+            path,
+            f"its temperatures have a median of {med:.1f} °C, not an outdoor scene "
+            f"({_PLAUSIBLE_C[0]:g} … {_PLAUSIBLE_C[1]:g} °C); the file is damaged or its calibration misread",
+        )
+    lo, hi = p.plausible_c
+    with np.errstate(invalid="ignore"):
+        outside = finite & ((celsius < lo) | (celsius > hi))
+    k = int(outside.sum())
+    if k > 0.01 * n:
+        bad = celsius[outside]
+        raise ThermalError(
+            path,
+            f"{k} of {n} pixels ({k / n:.1%}) read as {float(bad.min()):.1f} … {float(bad.max()):.1f} °C, "
+            f"outside the physical {lo:g} … {hi:g} °C (thermal.plausible_c); the file is damaged or misread",
+        )
+    if k:
+        celsius[outside] = np.nan
+    return image
+
+
 def _text(value: object) -> str | None:
     if not isinstance(value, str):
         return None
@@ -461,10 +493,13 @@ def _text(value: object) -> str | None:
 def _exif_time(value: object) -> datetime | None:
     if not isinstance(value, str):
         return None
-    try:
-        return datetime.strptime(value.strip("\x00 ")[:19], "%Y:%m:%d %H:%M:%S")
-    except ValueError:
-        return None
+    text = value.strip("\x00 ")[:19]
+    for layout in ("%Y:%m:%d %H:%M:%S", "%Y-%m-%d %H:%M:%S", "%Y-%m-%dT%H:%M:%S"):
+        try:
+            return datetime.strptime(text, layout)
+        except ValueError:
+            continue
+    return None
 
 
 # --------------------------------------------------------------------------- JPEG
@@ -733,10 +768,14 @@ def _flir_camera_info(path: Path, rec: bytes) -> dict[str, Any]:
         seconds, sub = struct.unpack_from(bo + "II", rec, 0x384)
         (tz_min,) = struct.unpack_from(bo + "h", rec, 0x38C)
         if seconds > 0:
-            zone = timezone(timedelta(minutes=-tz_min))
-            info["capture_time"] = datetime.fromtimestamp(seconds, zone) + timedelta(
-                milliseconds=sub & 0xFFFF
-            )
+            # the seconds are UTC; an offset beyond ±24 h is damage, and UTC is still the instant
+            zone = timezone(timedelta(minutes=-tz_min)) if abs(tz_min) < 24 * 60 else UTC
+            try:
+                info["capture_time"] = datetime.fromtimestamp(seconds, zone) + timedelta(
+                    milliseconds=sub & 0xFFFF
+                )
+            except (OverflowError, OSError, ValueError):  # a date no calendar holds: no time
+                info["capture_time"] = None
     pl: PlanckConstants = info["planck"]
     if not (pl.r1 > 0 and pl.r2 > 0 and pl.b > 0 and all(map(math.isfinite, vars(pl).values()))):
         raise ThermalError(
@@ -766,9 +805,16 @@ def _read_flir(
     atmospheric_c = info["atmospheric_c"]
     if not -60.0 < atmospheric_c < 100.0:
         atmospheric_c = values["reflected_c"]
-    celsius = flir_raw_to_celsius(
-        raw, info["planck"], info["atmosphere"], atmospheric_c=atmospheric_c, **values
-    ).astype(np.float32)
+    try:
+        with np.errstate(all="ignore"):
+            celsius = flir_raw_to_celsius(
+                raw, info["planck"], info["atmosphere"], atmospheric_c=atmospheric_c, **values
+            ).astype(np.float32)
+    except (OverflowError, ValueError, ZeroDivisionError) as exc:
+        raise ThermalError(
+            path, f"FLIR calibration constants give no temperature ({_one_line(exc)}); the file is damaged"
+        ) from None
+    celsius[~np.isfinite(celsius)] = np.nan
     if not np.isfinite(celsius).any():
         raise ThermalError(path, "FLIR raw counts give no valid temperature with the recorded constants")
     return ThermalImage(
