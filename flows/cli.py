@@ -682,6 +682,11 @@ def thermal_detect(
         res = thermal_detect_flow(
             epoch, dam, transform, out, params, surface=surface, tables=tables, dask=dask
         )
+    sdk = res["dji_sdk"]
+    if sdk["sha256"] is not None:
+        typer.echo(
+            f"DJI Thermal SDK: {sdk['library']} (sha256 {sdk['sha256'][:16]}…, named by {sdk['named_by']})"
+        )
     for name, reason in {**res["unreadable"], **res["unposed"]}.items():
         typer.echo(f"skipped: {name}: {reason}", err=True)
     by = ", ".join(f"{n} {s}" for s, n in sorted(res["by_status"].items()))
@@ -690,6 +695,12 @@ def thermal_detect(
         f"{res['seconds_per_image'] or 0:.2f} s an image → {out}"
     )
     typer.echo(f"full log → {log}")
+    if res["status"] == "partial":
+        n, bad = res["images"], len(res["unreadable"])
+        raise DamwatchError(
+            f"partial: {bad} of {n} thermal images could not be read (see above); "
+            "the anomalies cover the others only"
+        )
 
 
 # ============================================================================ detect

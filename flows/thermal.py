@@ -35,7 +35,7 @@ from damwatch.ingest.dji import list_dji_images
 from damwatch.params import IngestParams, LocaliseParams, Params, ThermalParams
 from damwatch.thermal.fuse import ANOMALY_COLUMNS, ImageSeepage, anomalies_frame, fuse_flight, regions_frame
 from damwatch.thermal.place import PlacedRegion, Zones
-from damwatch.thermal.read import list_thermal_images
+from damwatch.thermal.read import dji_sdk_in_use, list_thermal_images
 from damwatch.transform.io import read_transform
 from flows.runners import Gathered, gather, task_runner
 from tasks.localise import save_table_task
@@ -77,6 +77,11 @@ def _geojson(anomalies: pd.DataFrame, epoch: str) -> dict[str, Any]:
     return {"type": "FeatureCollection", "crs_note": CRS_NOTE, "features": features}
 
 
+def _status(images: int, unreadable: int) -> str:
+    """``complete``, or ``partial`` where fewer than half of the flight's images could be read."""
+    return "partial" if images and images - unreadable < images / 2 else "complete"
+
+
 @flow(name="thermal-images", persist_result=False)
 def _thermal_images(
     thermal: list[Path],
@@ -87,9 +92,10 @@ def _thermal_images(
     ingest: IngestParams,
     localise: LocaliseParams,
     params: ThermalParams,
+    dji_sdk: dict[str, Any],
 ) -> Gathered:
     """One ``thermal-detect`` task per image, run by the flow's task runner (threads, or Dask)."""
-    same = (transform_json, surface, dam, ingest, localise, params)
+    same = (transform_json, surface, dam, ingest, localise, params, dji_sdk)
     return gather(thermal_image_task.map(thermal, wide, *(unmapped(a) for a in same)), "thermal")
 
 
@@ -156,7 +162,8 @@ def thermal_detect_flow(
     wide = {EpochData.wide_capture(f): f for f in list_dji_images(flight.images())[0]}
     pairs = [wide.get(EpochData.thermal_capture(f)) for f in thermal]
     run_images = _thermal_images.with_options(task_runner=task_runner(dask))
-    found = run_images(thermal, pairs, transform_json, surface, cfg, p.ingest, p.localise, p.thermal)
+    sdk = dji_sdk_in_use(p.thermal)
+    found = run_images(thermal, pairs, transform_json, surface, cfg, p.ingest, p.localise, p.thermal, sdk)
     seen = [
         ImageSeepage([PlacedRegion.from_record(r) for r in doc["regions"]], doc["figures"])
         for doc in found.results
@@ -178,10 +185,12 @@ def thermal_detect_flow(
         "surface": str(surface),
         "images": len(thermal),
         "images_used": len(seen),
+        "status": _status(len(thermal), sum("unreadable" in d for d in found.results)),
         "anomalies": len(anomalies),
         "by_status": {str(k): int(v) for k, v in anomalies["status"].value_counts().items()},
         "regions": len(regions),
         "seconds_per_image": float(np.median(seconds)) if seconds else None,
+        "dji_sdk": sdk,
         "unreadable": {d["image"]: d["unreadable"] for d in found.results if "unreadable" in d},
         "unposed": {d["image"]: d["unposed"] for d in found.results if "unposed" in d},
         "per_image": fused.per_image,

@@ -211,8 +211,12 @@ def code_hash(module: str, packages: tuple[str, ...] = OWN_PACKAGES) -> str:
 
 
 def value_hash(value: Any) -> str:
-    """Stable hash of one task argument (files by content)."""
+    """Stable hash of one task argument: a file by its name and content (a per-image result
+    names its image, so two files of the same bytes are two results), a folder by its
+    files' relative names and contents, anything else by its JSON."""
     if isinstance(value, Path):
+        if value.is_file():
+            return f"file:{value.name}:" + file_hash(value)
         return "file:" + file_hash(value)
     if isinstance(value, BaseModel):
         return "params:" + hashlib.sha256(value.model_dump_json().encode()).hexdigest()

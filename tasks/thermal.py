@@ -60,6 +60,7 @@ def thermal_image_task(
     ingest: IngestParams,
     localise: LocaliseParams,
     params: ThermalParams,
+    dji_sdk: dict[str, Any],
 ) -> dict[str, Any]:
     """Find one thermal image's cold regions and place them on the dam (the fan-out unit:
     one task per image, cached by the contents of both images, the transform and the
@@ -72,6 +73,10 @@ def thermal_image_task(
     wide
         The wide image of the same capture (its DJI metadata pose the thermal camera), or
         ``None`` when the flight has none.
+    dji_sdk
+        The DJI Thermal SDK in use (:func:`damwatch.thermal.read.dji_sdk_in_use`): not read
+        here, but part of the cache key, so that an R-JPEG skipped for want of the SDK is
+        read once the SDK is set (or another SDK version is).
 
     Returns
     -------

@@ -38,14 +38,19 @@ def _key(params: dict[str, object], storage: Path) -> str:
     return caching.content_cache_key(_context(fit_transform_task, storage), params)
 
 
-def test_file_arguments_are_hashed_by_content(tmp_path: Path) -> None:
-    a, b = tmp_path / "a.csv", tmp_path / "b.csv"
+def test_file_arguments_are_hashed_by_name_and_content(tmp_path: Path) -> None:
+    (tmp_path / "moved").mkdir()
+    a, b = tmp_path / "a.csv", tmp_path / "moved" / "a.csv"
     a.write_bytes(b"name,lat\n1,2\n")
     b.write_bytes(b"name,lat\n1,2\n")
     p = TransformParams()
     assert _key({"pairs_csv": a, "params": p}, tmp_path) == _key({"pairs_csv": b, "params": p}, tmp_path)
     b.write_bytes(b"name,lat\n1,3\n")
     assert _key({"pairs_csv": a, "params": p}, tmp_path) != _key({"pairs_csv": b, "params": p}, tmp_path)
+    # the same bytes under another name: another result (a per-image result names its image)
+    c = tmp_path / "c.csv"
+    c.write_bytes(a.read_bytes())
+    assert _key({"pairs_csv": a, "params": p}, tmp_path) != _key({"pairs_csv": c, "params": p}, tmp_path)
 
 
 def test_params_and_values_change_the_key(tmp_path: Path) -> None:

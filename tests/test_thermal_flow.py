@@ -237,3 +237,52 @@ def test_cli_detect_writes_the_flows_anomalies(twin: Path, detected: dict[str, A
     pd.testing.assert_frame_equal(got, flow)  # the command is the flow: same anomalies
     features = json.loads(files.anomalies_geojson.read_text(encoding="utf-8"))["features"]
     assert len(features) == len(got) and f"{len(got)} anomalies" in r.stdout
+
+
+@pytest.mark.flow
+def test_rjpegs_skipped_without_the_sdk_are_read_once_it_is_set(twin: Path, tmp_path: Path) -> None:
+    """Without the SDK two of three images cannot be read: a partial run, exit 1. With the
+    SDK set, on the same Prefect home, the R-JPEGs are read (not the cached skips)."""
+    import shutil
+
+    from tests._flir import write_dji_rjpeg_standin
+    from tests.test_thermal_read import _FAKE_DIRP, CC
+
+    if CC is None:
+        pytest.skip("no C compiler to build the stand-in SDK")
+    sdk = tmp_path / "tsdk"
+    sdk.mkdir()
+    (sdk / "fake_dirp.c").write_text(_FAKE_DIRP)
+    subprocess.run(
+        [CC, "-shared", "-fPIC", "-O1", "-o", str(sdk / "libdirp.so"), str(sdk / "fake_dirp.c")], check=True
+    )
+    dam = DamData(twin)
+    epoch = tmp_path / "epoch"
+    shutil.copytree(dam.epoch(dam.epoch_ids()[0]).path, epoch)
+    tiffs = sorted((epoch / "thermal").iterdir())
+    for extra in tiffs[1:]:
+        extra.unlink()
+    for k in (1, 2):
+        write_dji_rjpeg_standin(epoch / "thermal" / f"DJI_900{k}_T.JPG")
+    args = (
+        "thermal", "detect", "--epoch", str(epoch), "--dam", str(dam.dam_config),
+        "--transform", str(dam.truth.transform), "--out", str(tmp_path / "out"),
+    )  # fmt: skip
+    without = _cli(*args, cwd=tmp_path, env={"DAMWATCH_DJI_TSDK": ""})
+    assert without.returncode == 1
+    assert without.stderr.strip().splitlines()[-1] == (
+        "damwatch: error: partial: 2 of 3 thermal images could not be read (see above); "
+        "the anomalies cover the others only"
+    )
+    assert without.stderr.count("needs DJI Thermal SDK") == 2
+    summary = json.loads(ThermalOutputs(tmp_path / "out").summary.read_text(encoding="utf-8"))
+    assert summary["status"] == "partial" and summary["dji_sdk"]["library"] is None
+
+    with_sdk = _cli(*args, cwd=tmp_path, env={"DAMWATCH_DJI_TSDK": str(sdk)})
+    assert with_sdk.returncode == 0, with_sdk.stderr
+    assert f"DJI Thermal SDK: {sdk / 'libdirp.so'} (sha256 " in with_sdk.stdout
+    summary = json.loads(ThermalOutputs(tmp_path / "out").summary.read_text(encoding="utf-8"))
+    assert summary["status"] == "complete" and summary["unreadable"] == {}
+    assert summary["dji_sdk"]["named_by"] == "DAMWATCH_DJI_TSDK" and len(summary["dji_sdk"]["sha256"]) == 64
+    # read now; with no wide image of their captures they cannot be posed, and say so
+    assert set(summary["unposed"]) == {"DJI_9001_T.JPG", "DJI_9002_T.JPG"}

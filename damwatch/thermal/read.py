@@ -51,6 +51,7 @@ from __future__ import annotations
 import contextlib
 import ctypes
 import functools
+import hashlib
 import io
 import math
 import os
@@ -84,6 +85,7 @@ __all__ = [
     "ThermalFolder",
     "ThermalImage",
     "ThermalSource",
+    "dji_sdk_in_use",
     "flir_raw_to_celsius",
     "list_thermal_images",
     "read_thermal",
@@ -885,9 +887,34 @@ def _dirp_location(p: ThermalParams) -> tuple[Path, str] | None:
     return (Path(env).expanduser(), DJI_TSDK_ENV) if env else None
 
 
-@functools.lru_cache(maxsize=4)
-def _load_dirp(location: str, key: str) -> ctypes.CDLL:
-    where = Path(location)
+def dji_sdk_in_use(params: ThermalParams | None = None) -> dict[str, Any]:
+    """The DJI Thermal SDK that reading an R-JPEG would load: for the console, ``thermal.json``
+    and the cache keys (a result read without the SDK must not stand once it is set).
+
+    Returns
+    -------
+    dict
+        ``named_by`` (``thermal.dji_sdk``, ``DAMWATCH_DJI_TSDK`` or ``None``), ``library``
+        (the ``libdirp`` file, or the location named where none is found there) and
+        ``sha256`` (of ``libdirp`` and the ``libv_*`` parts beside it, in name order; ``None``
+        where there is no library).
+    """
+    where = _dirp_location(params if params is not None else ThermalParams())
+    if where is None:
+        return {"named_by": None, "library": None, "sha256": None}
+    try:
+        lib_path = _dirp_library(where[0], where[1])
+    except DjiSdkError:
+        return {"named_by": where[1], "library": str(where[0]), "sha256": None}
+    h = hashlib.sha256()
+    for part in [lib_path, *sorted(lib_path.parent.glob("libv_*" + lib_path.suffix))]:
+        with contextlib.suppress(OSError):
+            h.update(part.name.encode() + b"\0" + part.read_bytes())
+    return {"named_by": where[1], "library": str(lib_path), "sha256": h.hexdigest()}
+
+
+def _dirp_library(where: Path, key: str) -> Path:
+    """The ``libdirp`` file a location names (itself, or the one in the SDK's folders)."""
     if where.is_dir():
         found = [
             where / sub / n
@@ -901,15 +928,19 @@ def _load_dirp(location: str, key: str) -> ctypes.CDLL:
                 f"no libdirp.so in this folder ({key}); point it at the libdirp.so of DJI Thermal SDK, "
                 "or export TIFFs with DJI Thermal Analysis Tool",
             )
-        lib_path = found[0]
-    elif where.is_file():
-        lib_path = where
-    else:
-        raise DjiSdkError(
-            where,
-            f"no such file ({key}); point it at the libdirp.so of DJI Thermal SDK, "
-            "or export TIFFs with DJI Thermal Analysis Tool",
-        )
+        return found[0]
+    if where.is_file():
+        return where
+    raise DjiSdkError(
+        where,
+        f"no such file ({key}); point it at the libdirp.so of DJI Thermal SDK, "
+        "or export TIFFs with DJI Thermal Analysis Tool",
+    )
+
+
+@functools.lru_cache(maxsize=4)
+def _load_dirp(location: str, key: str) -> ctypes.CDLL:
+    lib_path = _dirp_library(Path(location), key)
     # libdirp loads its vendor parts (libv_*.so beside it) by name: load them first, globally
     for part in sorted(lib_path.parent.glob("libv_*" + lib_path.suffix)):
         with contextlib.suppress(OSError):
