@@ -21,7 +21,7 @@ Example
       - name: toe drain
         polygon: [[-60, 36], [60, 36], [60, 42], [-60, 42]]
     schedule: "0 9 * * 1"       # cron: Mondays 09:00
-    data: /srv/dams/case1       # its flights (epochs/<id>/…); default: this file's folder
+    data: /srv/dams/case1       # its flights (epochs/<id>/…): absolute, or below this file's folder (the default)
 """
 
 from __future__ import annotations
@@ -232,8 +232,8 @@ def load_dam_config(path: str | Path) -> DamConfig:
     Raises
     ------
     ConfigError
-        Naming the file and key of every unknown key or bad value, or a ``gcp_file``
-        that leads outside the config's folder.
+        Naming the file and key of every unknown key or bad value, a ``gcp_file`` that
+        leads outside the config's folder, or a relative ``data`` that does (``../..``).
     """
     path = Path(path)
     data = read_yaml(path)
@@ -241,8 +241,8 @@ def load_dam_config(path: str | Path) -> DamConfig:
         cfg = DamConfig.model_validate(data)
     except ValidationError as exc:
         raise ConfigError(format_validation_error(exc, str(path))) from None
+    root = path.parent.resolve()
     if cfg.gcp_file is not None:
-        root = path.parent.resolve()
         resolved = (root / cfg.gcp_file).resolve()
         if not resolved.is_relative_to(root):
             raise ConfigError(
@@ -250,5 +250,10 @@ def load_dam_config(path: str | Path) -> DamConfig:
                 "keep the GCP file beside dam.yaml or below it"
             )
         cfg = cfg.model_copy(update={"gcp_file": resolved})
-    cfg = cfg.model_copy(update={"data": (path.parent / (cfg.data or ".")).resolve()})
-    return cfg
+    data = (root / (cfg.data or ".")).resolve()
+    if cfg.data is not None and not cfg.data.is_absolute() and not data.is_relative_to(root):
+        raise ConfigError(
+            f"{path}: data '{cfg.data}' leads outside the config's folder {root}; give the flights' "
+            "folder as an absolute path (the operator's explicit choice) or one below dam.yaml"
+        )
+    return cfg.model_copy(update={"data": data})

@@ -106,6 +106,7 @@ def test_dam_config_tmerc_projection(tmp_path: Path) -> None:
         ("name: d\nprojecton: auto\n", "projecton: unknown key"),
         ("name: ../evil\n", "name"),
         ("name: d\ngcp_file: ../../etc/passwd\n", "leads outside the config's folder"),
+        ("name: d\ndata: ../../../../etc\n", "data '../../../../etc' leads outside the config's folder"),
         ("name: d\nschedule: every monday\n", "five-field cron"),
         (
             "name: d\nfence_zones:\n"
