@@ -8,14 +8,32 @@ refuses two clouds whose centroids lie kilometres apart.
 
 Formats
 -------
-* ``.ply`` (without faces), ``.pcd``, ``.xyz``, ``.xyzn``, ``.xyzrgb``, ``.pts``: open3d's
-  tensor reader, positions as stored (float or double); colours where present.
-* ``.csv``, ``.txt``: delimited text (comma, semicolon, tab or blanks), the first three
-  numeric columns are X, Y, Z; a first line that is not numbers is a header.
-* ``.las``, ``.laz``: laspy (LAZ through the ``lazrs`` backend), read in chunks of
+Every reader is damwatch's own (numpy and the standard library; laspy for LAS/LAZ) and
+checks a file's header against its size before allocating anything, so that a damaged
+or hostile file is refused with an :class:`~damwatch.errors.InputFileError` (one line,
+naming the file and what is wrong) and never crashes the process or comes back with
+made-up points:
+
+* ``.ply`` (without faces): :mod:`damwatch.compare.ply`, ascii and binary (both byte
+  orders); ``x y z`` float or double, read as stored into float64; colours where present.
+* ``.pcd``: :mod:`damwatch.compare.pcd`, ``DATA ascii``, ``binary`` and
+  ``binary_compressed`` (LZF, :mod:`damwatch.compare.lzf`); colours from ``rgb``.
+* ``.xyz``, ``.xyzn``, ``.xyzrgb``, ``.pts``, ``.csv``, ``.txt``:
+  :mod:`damwatch.compare.text`, delimited text (comma, semicolon, tab or blanks), the
+  first three numeric columns are X, Y, Z read as float64; a first line that is not
+  numbers is a header (a ``.pts`` count line is checked); colours of ``.xyzrgb`` and
+  ``.pts``.
+* ``.las``, ``.laz``: :mod:`damwatch.compare.las`, the public header and VLRs checked
+  first, then laspy (LAZ through the ``lazrs`` backend, decoded in a child process so
+  that a decoder crash is an error, not the end of the run), read in chunks of
   :data:`LAS_CHUNK_POINTS`; with ``voxel_m`` each chunk is thinned as it is read (one
-  point per voxel, the first met) as it is read, and once more over the thinned chunks,
-  so a large file is never held whole at full density.
+  point per voxel, the first met), and once more over the thinned chunks, so a large
+  file is never held whole at full density. Points outside the header's bounds are
+  refused.
+
+open3d is not used to read files here (it crashed on some damaged files and silently
+zero-filled truncated ones); it still writes them in the tests and computes normals and
+neighbours elsewhere.
 
 A non-finite coordinate is an error naming the file and the first bad point: a cloud
 with NaNs is a broken export, not something to guess around.
@@ -39,13 +57,17 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
+from damwatch.compare.las import one_line, read_las
+from damwatch.compare.pcd import read_pcd
+from damwatch.compare.ply import read_ply, read_ply_header
+from damwatch.compare.text import read_text
 from damwatch.errors import InputFileError
 
 __all__ = [
     "CLOUD_SUFFIXES",
     "LAS_CHUNK_POINTS",
     "LAS_SUFFIXES",
-    "OPEN3D_CLOUD_SUFFIXES",
+    "PLY_PCD_XYZ_SUFFIXES",
     "TEXT_SUFFIXES",
     "Cloud",
     "diverging_colours",
@@ -58,20 +80,17 @@ __all__ = [
 
 FloatArray = NDArray[np.float64]
 
-OPEN3D_CLOUD_SUFFIXES = (".ply", ".pcd", ".xyz", ".xyzn", ".xyzrgb", ".pts")
-"""Point-cloud files read with open3d (a ``.ply`` with faces is a mesh, not read here)."""
+PLY_PCD_XYZ_SUFFIXES = (".ply", ".pcd", ".xyz", ".xyzn", ".xyzrgb", ".pts")
+"""PLY, PCD and the XYZ-like text types (a ``.ply`` with faces is a mesh, not read here)."""
 LAS_SUFFIXES = (".las", ".laz")
 """Point-cloud files read with laspy (LAZ through the ``lazrs`` backend)."""
 TEXT_SUFFIXES = (".csv", ".txt")
 """Delimited text, X, Y, Z in the first three numeric columns."""
-CLOUD_SUFFIXES = OPEN3D_CLOUD_SUFFIXES + TEXT_SUFFIXES + LAS_SUFFIXES
+CLOUD_SUFFIXES = PLY_PCD_XYZ_SUFFIXES + TEXT_SUFFIXES + LAS_SUFFIXES
 """Every point-cloud file type :func:`read_cloud` reads."""
 
 LAS_CHUNK_POINTS = 2_000_000
 """Points read from a LAS/LAZ file at a time."""
-
-_PLY_HEADER_MAX_BYTES = 1 << 16
-_SEPARATORS = re.compile(r"[,;\t ]+")
 
 
 @dataclass(frozen=True, eq=False)
@@ -122,35 +141,50 @@ def read_cloud(path: str | Path, *, voxel_m: float | None = None) -> Cloud:
     Raises
     ------
     InputFileError
-        If the file is missing, of an unknown type, unreadable, holds no points, or holds
-        a non-finite coordinate (the message names the first).
+        If the file is missing, of an unknown type, unreadable, damaged (its header does
+        not fit its body, a value is not a number, …), holds no points, or holds a
+        non-finite coordinate (the message names the first). No other exception leaves
+        this function, whatever the file's bytes.
     """
     src = Path(path)
     if voxel_m is not None and not (math.isfinite(voxel_m) and voxel_m > 0):
         raise InputFileError(src, f"voxel size {voxel_m} must be a positive number of metres")
+    try:
+        return _read_cloud(src, voxel_m)
+    except InputFileError:
+        raise
+    except MemoryError:
+        raise InputFileError(src, "cannot be read (out of memory); give a thinned cloud") from None
+    except Exception as exc:  # a reader's bug or an unforeseen damage: still one line, naming the file
+        raise InputFileError(src, f"cannot be read ({one_line(exc)}); the file may be damaged") from exc
+
+
+def _read_cloud(src: Path, voxel_m: float | None) -> Cloud:
     if not src.is_file():
         raise InputFileError(
             src, f"no such file; give a point cloud ({', '.join(CLOUD_SUFFIXES)}) in the dam's frame"
         )
     suffix = src.suffix.lower()
+    colours = np.zeros((0, 3), dtype=np.uint8)
     if suffix in LAS_SUFFIXES:
-        points, colours, n_read = _read_las(src, voxel_m)
-    elif suffix in OPEN3D_CLOUD_SUFFIXES:
-        if suffix == ".ply" and ply_face_count(src) > 0:
-            raise InputFileError(src, "this PLY is a mesh (it has faces); give its vertices as a point cloud")
-        points, colours = _read_open3d(src)
-        n_read = len(points)
-    elif suffix in TEXT_SUFFIXES:
-        points = _read_text(src)
-        colours = np.zeros((0, 3), dtype=np.uint8)
-        n_read = len(points)
+        points, colours, n_read = read_las(src, voxel_m, LAS_CHUNK_POINTS)
+    elif suffix == ".ply":
+        points, colours = read_ply(src)
+    elif suffix == ".pcd":
+        points, colours = read_pcd(src)
+    elif suffix in PLY_PCD_XYZ_SUFFIXES + TEXT_SUFFIXES:
+        points, colours = read_text(src)
     else:
         raise InputFileError(
             src, f"unknown point-cloud type '{src.suffix}'; give one of {', '.join(CLOUD_SUFFIXES)}"
         )
+    if suffix not in LAS_SUFFIXES:
+        n_read = len(points)
     if len(points) == 0:
         raise InputFileError(src, "the file holds no points; export the cloud again")
     _check_finite(points, src)
+    if len(colours) != len(points):
+        colours = np.zeros((0, 3), dtype=np.uint8)
     if voxel_m is not None and suffix not in LAS_SUFFIXES:
         keep = voxel_subsample(points, voxel_m)
         points = points[keep]
@@ -189,111 +223,10 @@ def ply_face_count(path: Path) -> int:
     Raises
     ------
     InputFileError
-        If the file does not start like a PLY or its header is malformed.
+        If the file does not start like a PLY or its header is malformed (see
+        :func:`damwatch.compare.ply.read_ply_header`).
     """
-    try:
-        with path.open("rb") as f:
-            head = f.read(_PLY_HEADER_MAX_BYTES)
-    except OSError as exc:
-        raise InputFileError(path, f"cannot be opened ({exc.strerror}); check its permissions") from exc
-    lines = head.split(b"\n")
-    if not lines or lines[0].strip() != b"ply":
-        raise InputFileError(
-            path, "not a PLY file (its first line is not 'ply'); export the mesh or point cloud as PLY again"
-        )
-    faces = 0
-    for line in lines[1:]:
-        words = line.split()
-        if words == [b"end_header"]:
-            return faces
-        if len(words) == 3 and words[0] == b"element" and words[1] == b"face":
-            try:
-                faces = int(words[2])
-            except ValueError:
-                raise InputFileError(path, "malformed PLY header: face count is not a number") from None
-    raise InputFileError(path, "malformed PLY header: no 'end_header' line; export the file again")
-
-
-def _read_open3d(src: Path) -> tuple[FloatArray, NDArray[np.uint8]]:
-    import open3d as o3d
-
-    with o3d.utility.VerbosityContextManager(o3d.utility.VerbosityLevel.Error):
-        pc = o3d.t.io.read_point_cloud(src)
-    if "positions" not in pc.point:
-        return np.zeros((0, 3)), np.zeros((0, 3), dtype=np.uint8)
-    points = pc.point["positions"].numpy().astype(np.float64).reshape(-1, 3)
-    colours = np.zeros((0, 3), dtype=np.uint8)
-    if "colors" in pc.point:
-        c = pc.point["colors"].numpy()
-        if c.dtype == np.uint8:
-            colours = c.reshape(-1, 3)
-        else:
-            colours = np.clip(np.rint(255.0 * c.astype(np.float64)), 0, 255).astype(np.uint8).reshape(-1, 3)
-    return points, colours
-
-
-def _read_text(src: Path) -> FloatArray:
-    rows: list[list[float]] = []
-    with src.open("r", encoding="utf-8", errors="replace") as fh:
-        for number, line in enumerate(fh, start=1):
-            text = line.strip()
-            if not text or text.startswith("#") or text.startswith("//"):
-                continue
-            fields = [f for f in _SEPARATORS.split(text) if f]
-            try:
-                values = [float(f) for f in fields[:3]]
-            except ValueError:
-                if not rows and number == 1:
-                    continue  # a header line
-                raise InputFileError(
-                    src, f"'{text[:60]}' is not three numbers X Y Z; fix or remove the line", line=number
-                ) from None
-            if len(values) < 3:
-                raise InputFileError(src, f"{len(values)} value(s), need X Y Z", line=number)
-            rows.append(values)
-    return np.array(rows, dtype=np.float64).reshape(-1, 3)
-
-
-def _read_las(src: Path, voxel_m: float | None) -> tuple[FloatArray, NDArray[np.uint8], int]:
-    import laspy
-    from laspy.errors import LaspyException
-
-    parts: list[FloatArray] = []
-    colour_parts: list[NDArray[np.uint8]] = []
-    n_read = 0
-    try:
-        with laspy.open(str(src)) as reader:
-            has_rgb = "red" in reader.header.point_format.dimension_names
-            for chunk in reader.chunk_iterator(LAS_CHUNK_POINTS):
-                xyz = np.column_stack([np.asarray(chunk.x), np.asarray(chunk.y), np.asarray(chunk.z)])
-                xyz = xyz.astype(np.float64)
-                n_read += len(xyz)
-                rgb = (
-                    (np.column_stack([chunk.red, chunk.green, chunk.blue]) >> 8).astype(np.uint8)
-                    if has_rgb
-                    else np.zeros((0, 3), dtype=np.uint8)
-                )
-                if voxel_m is not None and len(xyz):
-                    keep = voxel_subsample(xyz, voxel_m)
-                    xyz = xyz[keep]
-                    rgb = rgb[keep] if has_rgb else rgb
-                parts.append(xyz)
-                colour_parts.append(rgb)
-    except (LaspyException, OSError, ValueError, EOFError) as exc:
-        hint = (
-            "; LAZ needs the lazrs backend (pip install lazrs) or give LAS"
-            if src.suffix.lower() == ".laz"
-            else ""
-        )
-        raise InputFileError(src, f"cannot read as LAS/LAZ ({exc}){hint}") from exc
-    points = np.concatenate(parts) if parts else np.zeros((0, 3))
-    colours = np.concatenate(colour_parts) if colour_parts else np.zeros((0, 3), dtype=np.uint8)
-    colours = colours.reshape(-1, 3)
-    if voxel_m is not None and len(parts) > 1:  # a voxel met in two chunks keeps its first point
-        keep = voxel_subsample(points, voxel_m)
-        points = points[keep]
-        colours = colours[keep] if len(colours) else colours
-    return points, colours, n_read
+    return read_ply_header(Path(path)).count("face")
 
 
 def diverging_colours(values: FloatArray, limit: float) -> NDArray[np.uint8]:

@@ -61,12 +61,12 @@ import numpy as np
 import open3d as o3d
 from numpy.typing import ArrayLike, NDArray
 
-from damwatch.compare.io import LAS_SUFFIXES, OPEN3D_CLOUD_SUFFIXES, ply_face_count, read_points
+from damwatch.compare.io import LAS_SUFFIXES, PLY_PCD_XYZ_SUFFIXES, ply_face_count, read_points
 from damwatch.errors import ConfigError, DegenerateGeometryError, InputFileError
 
 __all__ = [
     "LAS_SUFFIXES",
-    "OPEN3D_CLOUD_SUFFIXES",
+    "PLY_PCD_XYZ_SUFFIXES",
     "DemGrid",
     "Surface",
     "SurfaceHits",
@@ -385,13 +385,13 @@ class Surface:
         if suffix == ".ply" and ply_face_count(src) > 0:
             vertices, triangles = _read_ply_mesh(src)
             return cls.from_mesh(vertices, triangles, source=str(src))
-        if suffix in OPEN3D_CLOUD_SUFFIXES + LAS_SUFFIXES:
+        if suffix in PLY_PCD_XYZ_SUFFIXES + LAS_SUFFIXES:
             points = read_points(src)  # the readers of damwatch.compare.io
         else:
             raise InputFileError(
                 src,
                 f"unknown file type '{src.suffix}'; give a mesh (.ply with faces) or a point cloud "
-                f"({', '.join(OPEN3D_CLOUD_SUFFIXES + LAS_SUFFIXES)})",
+                f"({', '.join(PLY_PCD_XYZ_SUFFIXES + LAS_SUFFIXES)})",
             )
         # the builders' messages start with the source, here the file's path
         return cls.from_points(
