@@ -47,14 +47,13 @@ from _common import machine, write_result
 
 from damwatch.camera import Pose, project
 from damwatch.dataset import DamData
+from damwatch.detect.backend import load_detector
 from damwatch.detect.boards import covering
 from damwatch.detect.data import load_image
-from damwatch.detect.fuse import fold_batch_norms
 from damwatch.detect.infer import predict_image
 from damwatch.detect.output import write_yolo_predictions
-from damwatch.detect.predict import ModelPredictor
 from damwatch.detect.score import HEIGHT_BANDS_PX, match_flight, recall_by_size
-from damwatch.detect.weights import load_model, model_hash, read_sidecar, resolve_weights
+from damwatch.detect.weights import model_hash, read_sidecar, resolve_weights
 from damwatch.localise.detections import read_yolo_labels
 from damwatch.params import Params, load_params
 from damwatch.synth.twin import build_world, gcp_observations, plan_epoch, write_twin
@@ -106,9 +105,8 @@ def detect_flight(images: list[Path], labels: Path, weights: Path, params: Param
     """Run the detector on every frame as ``detect.predict`` says; write the label files;
     the seconds each frame took (reading included)."""
     pp = params.detect.predict
-    model, side = fold_batch_norms(load_model(weights)), read_sidecar(weights)
-    imgsz = int(side["imgsz"])
-    predictor = ModelPredictor(model, pp.conf_thres, pp.iou_thres, pp.max_det)
+    detector = load_detector(weights, pp, threads=torch.get_num_threads())
+    imgsz, predictor = detector.imgsz, detector.predictor
     labels.mkdir(parents=True, exist_ok=True)
     seconds = []
     for path in images:

@@ -982,6 +982,11 @@ class PredictParams(_Section):
         In an inspection (where the capture's pose and a surface model are known), search
         only the tiles that can show someone in a fence zone
         (:mod:`damwatch.detect.zones`); ``false``: every tile.
+    backend
+        ``torch``, or ``onnxruntime``: the weights exported to ONNX once (checked against
+        torch by :func:`damwatch.detect.export.export_onnx`, kept in the user's cache
+        folder by the weights' hash) and run by ONNX Runtime, faster on a CPU; tiles at
+        the model's input size only.
     """
 
     weights: str = "data/models/detector.safetensors"
@@ -993,6 +998,7 @@ class PredictParams(_Section):
     overlap: float = Field(0.2, ge=0.0, lt=1.0)
     full_frame: bool = False
     zone_tiles_only: bool = True
+    backend: Literal["torch", "onnxruntime"] = "torch"
 
 
 class DetectParams(_Section):

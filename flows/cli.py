@@ -8,6 +8,7 @@ No traceback is shown for them. Anything else is a bug and keeps its traceback.
 from __future__ import annotations
 
 import logging
+import os
 import sys
 from collections.abc import Iterator
 from contextlib import contextmanager
@@ -899,10 +900,8 @@ def detect_predict(
     import time
 
     from damwatch.dataset import DetectOutputs
-    from damwatch.detect.fuse import fold_batch_norms
+    from damwatch.detect.backend import load_detector
     from damwatch.detect.infer import predict_folder
-    from damwatch.detect.predict import ModelPredictor
-    from damwatch.detect.weights import load_model, read_sidecar
     from flows.detect import record_detections
 
     if not images.is_dir():
@@ -911,15 +910,15 @@ def detect_predict(
     p = params.detect.predict
     p = _with_options(p, sliced=sliced)
     path = _weights(weights, params)
-    model, side = fold_batch_norms(load_model(path)), read_sidecar(path)
-    imgsz = int(side["imgsz"])
+    detector = load_detector(path, p, threads=os.cpu_count() or 1)
+    imgsz = detector.imgsz
     outputs = DetectOutputs(out)
     t0 = time.perf_counter()
     with _long_run(None, False, prefect=False):
         done = predict_folder(
             images,
             outputs.labels,
-            ModelPredictor(model, p.conf_thres, p.iou_thres, p.max_det),
+            detector.predictor,
             imgsz=imgsz,
             sliced=p.sliced,
             tile=p.tile or imgsz,

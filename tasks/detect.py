@@ -8,7 +8,6 @@ or all the images) into a content-addressed folder under ``cache_root`` and retu
 
 from __future__ import annotations
 
-from functools import lru_cache
 from pathlib import Path
 from typing import Any
 
@@ -17,16 +16,15 @@ from prefect import task
 
 from damwatch.atomic import write_json_atomic
 from damwatch.damconfig import FenceZone
+from damwatch.detect.backend import load_detector
 from damwatch.detect.data import load_image, read_folds
 from damwatch.detect.evaluate import evaluate_images, evaluation_doc
 from damwatch.detect.fit import fit_detector
-from damwatch.detect.fuse import fold_batch_norms
 from damwatch.detect.infer import predict_image
 from damwatch.detect.kfold import image_keys
-from damwatch.detect.model import DetectionModel
 from damwatch.detect.predict import ModelPredictor
 from damwatch.detect.sources import read_dataset
-from damwatch.detect.weights import load_model, model_hash, read_sidecar
+from damwatch.detect.weights import load_model, read_sidecar
 from damwatch.detect.zones import frame_tiles_to_search, zone_outlines
 from damwatch.errors import ConfigError, ImageMetadataError, InputFileError
 from damwatch.fence.zones import Fence
@@ -49,13 +47,6 @@ def detect_workdir(cache_root: Path, stage: str, inputs: dict[str, Any]) -> Path
     return cache_root / f"{stage}-{key.rpartition('-')[2][:20]}"
 
 
-@lru_cache(maxsize=2)
-def _model(weights: str, digest: str) -> tuple[DetectionModel, dict[str, Any]]:
-    """A model loaded once per process (and per weights file's contents), its batch norms
-    folded for inference."""
-    return fold_batch_norms(load_model(weights)), read_sidecar(weights)
-
-
 @task(
     **RETRY_TRANSIENT,
     name="detect",
@@ -70,8 +61,9 @@ def detect_task(
     image's and the weights' contents and the settings). ``search``: the tiles to run
     (:func:`zone_tiles_task`), ``None``: all.
 
-    Runs torch on one thread, so that a task gives the same bits wherever it runs (here,
-    beside other tasks in threads, or on a Dask worker).
+    Runs on one thread (torch's or ONNX Runtime's, ``params.backend``), so that a task
+    gives the same bits wherever it runs (here, beside other tasks in threads, or on a
+    Dask worker).
 
     Returns
     -------
@@ -81,17 +73,16 @@ def detect_task(
     """
     if torch.get_num_threads() != 1:
         torch.set_num_threads(1)
-    model, side = _model(str(weights), model_hash(weights))
-    imgsz = int(side["imgsz"])
+    detector = load_detector(weights, params, threads=1)
+    imgsz = detector.imgsz
     try:
         frame = load_image(image)
     except InputFileError as exc:
         return {"image": image.name, "error": str(exc)}
-    predictor = ModelPredictor(model, params.conf_thres, params.iou_thres, params.max_det)
     with torch.no_grad():
         dets = predict_image(
             frame,
-            predictor,
+            detector.predictor,
             imgsz=imgsz,
             sliced=params.sliced,
             tile=params.tile or imgsz,

@@ -343,3 +343,29 @@ def test_folded_batch_norms_give_the_same_predictions(variant: str) -> None:
     n_bn = sum(isinstance(m, nn.BatchNorm2d) for m in model.modules())
     assert sum(isinstance(m, nn.BatchNorm2d) for m in folded.modules()) < n_bn // 2
     assert sum(isinstance(m, nn.BatchNorm2d) for m in model.modules()) == n_bn  # the original untouched
+
+
+def test_the_pipeline_backends_give_the_same_detections(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """``detect.predict.backend``: torch (folded) and onnxruntime (exported once into the
+    cache folder, then reused) find the same people in a sliced frame."""
+    from damwatch.detect.backend import load_detector, onnx_cache_dir
+    from damwatch.params import PredictParams
+
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "cache"))
+    weights = tmp_path / "model.safetensors"
+    model = _write_weights(weights, "yolov8", seed=5)
+    frame = torch.rand(3, 100, 150, generator=torch.Generator().manual_seed(6))
+    with torch.no_grad():
+        conf = _stable_conf(model.eval().predict(_images(2, seed=7)), iou_thres=0.7)
+    found = {}
+    for backend in ("torch", "onnxruntime"):
+        det = load_detector(weights, PredictParams(backend=backend, conf_thres=conf), threads=1)
+        assert (det.backend, det.imgsz) == (backend, IMGSZ)
+        found[backend] = sliced_predict(frame, det.predictor, tile=IMGSZ, overlap_ratio=0.2)
+    _same_detections([found["onnxruntime"]], [found["torch"]])
+    (onnx,) = onnx_cache_dir().glob("*.onnx")
+    assert onnx.name.endswith(f"-{IMGSZ}.onnx") and onnx.with_name(onnx.name + ".json").is_file()
+    with pytest.raises(ConfigError, match="runs tiles of the model's input size"):
+        load_detector(weights, PredictParams(backend="onnxruntime", tile=2 * IMGSZ))
