@@ -10,19 +10,31 @@ or started is one :class:`~damwatch.errors.DamwatchError` line saying what to do
 
 Prefect keeps its state (the database, cached results) in ``PREFECT_HOME``, by default
 ``~/.prefect``.
+
+The temporary server must not outlive the command. SIGTERM is turned into ``SystemExit``
+for the block, so the server is stopped as on any other exit; and each server started
+is recorded in ``PREFECT_HOME/damwatch-servers/<pid>.json`` with the command's own pid,
+so that one left running by a command killed outright (SIGKILL, a crash) is found and
+ended by the next command that starts one.
 """
 
 from __future__ import annotations
 
 import asyncio
+import contextlib
+import json
 import os
+import signal
+import threading
+import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
+from types import FrameType
 
 from damwatch.errors import DamwatchError
 
-__all__ = ["STARTUP_TIMEOUT_S", "configure_prefect", "prefect_home", "prefect_server"]
+__all__ = ["STARTUP_TIMEOUT_S", "configure_prefect", "end_orphaned_servers", "prefect_home", "prefect_server"]
 
 STARTUP_TIMEOUT_S = 180
 """How long the temporary server may take to answer, seconds (Prefect's own default is 20)."""
@@ -113,22 +125,120 @@ def prefect_server(say: Callable[[str], None] = lambda _line: None) -> Iterator[
 
     from prefect.server.api.server import SubprocessASGIServer
 
-    server = SubprocessASGIServer()
+    records = prefect_home() / "damwatch-servers"
+    end_orphaned_servers(records)
+    with _sigterm_as_exit():
+        server = SubprocessASGIServer()
+        try:
+            try:
+                server.start(timeout=STARTUP_TIMEOUT_S)
+            except RuntimeError as exc:
+                raise DamwatchError(
+                    f"Prefect's temporary server did not start within {STARTUP_TIMEOUT_S} s "
+                    f"({str(exc).splitlines()[0][:200]}); see the log file, or run a server "
+                    "(`prefect server start`) and set PREFECT_API_URL"
+                ) from None
+            record = _record_server(records, server.server_process)
+            os.environ["PREFECT_API_URL"] = server.api_url
+            try:
+                yield server.api_url
+            finally:
+                _drain()  # the runs' logs and events still queued go to the server before it stops
+                del os.environ["PREFECT_API_URL"]
+                server.stop()
+                if record is not None:
+                    record.unlink(missing_ok=True)
+        finally:
+            server.stop()  # also when the start failed half-way (a no-op once stopped)
+
+
+def end_orphaned_servers(records: Path) -> list[int]:
+    """End the temporary servers whose damwatch command has gone (killed, crashed).
+
+    Parameters
+    ----------
+    records
+        The folder of ``<pid>.json`` records (``PREFECT_HOME/damwatch-servers``).
+
+    Returns
+    -------
+    list of int
+        The server pids ended. A record whose command still runs is left alone; one whose
+        server is gone, or is no longer a Prefect server, is removed.
+    """
+    ended: list[int] = []
+    for path in sorted(records.glob("*.json")) if records.is_dir() else []:
+        try:
+            doc = json.loads(path.read_text(encoding="utf-8"))
+            server, owner = int(doc["server_pid"]), int(doc["owner_pid"])
+        except (OSError, ValueError, KeyError, TypeError):
+            path.unlink(missing_ok=True)
+            continue
+        if _alive(owner) and owner != os.getpid():
+            continue
+        if _alive(server) and _is_prefect_server(server):
+            _end(server)
+            ended.append(server)
+        path.unlink(missing_ok=True)
+    return ended
+
+
+def _record_server(records: Path, process: object) -> Path | None:
+    pid = getattr(process, "pid", None)
+    if pid is None:
+        return None
+    records.mkdir(parents=True, exist_ok=True)
+    path = records / f"{pid}.json"
+    path.write_text(json.dumps({"server_pid": pid, "owner_pid": os.getpid()}), encoding="utf-8")
+    return path
+
+
+def _alive(pid: int) -> bool:
     try:
-        server.start(timeout=STARTUP_TIMEOUT_S)
-    except RuntimeError as exc:
-        raise DamwatchError(
-            f"Prefect's temporary server did not start within {STARTUP_TIMEOUT_S} s "
-            f"({str(exc).splitlines()[0][:200]}); see the log file, or run a server "
-            "(`prefect server start`) and set PREFECT_API_URL"
-        ) from None
-    os.environ["PREFECT_API_URL"] = server.api_url
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # someone else's process
+        return True
+    return True
+
+
+def _is_prefect_server(pid: int) -> bool:
+    """Whether a pid is still a Prefect server (``uvicorn … prefect.server.api.server``)."""
     try:
-        yield server.api_url
+        cmdline = Path(f"/proc/{pid}/cmdline").read_bytes().split(b"\0")
+    except OSError:
+        return False
+    return b"uvicorn" in cmdline and any(b"prefect.server.api.server" in part for part in cmdline)
+
+
+def _end(pid: int, wait_s: float = 5.0) -> None:
+    with contextlib.suppress(ProcessLookupError):
+        os.kill(pid, signal.SIGTERM)
+    deadline = time.monotonic() + wait_s
+    while time.monotonic() < deadline and _alive(pid) and _is_prefect_server(pid):
+        time.sleep(0.1)
+    if _alive(pid) and _is_prefect_server(pid):
+        with contextlib.suppress(ProcessLookupError):
+            os.kill(pid, signal.SIGKILL)
+
+
+@contextmanager
+def _sigterm_as_exit() -> Iterator[None]:
+    """SIGTERM raises ``SystemExit(143)`` in the block (main thread only), so that the
+    ``finally`` clauses that stop the server run."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def _exit(signum: int, frame: FrameType | None) -> None:
+        raise SystemExit(128 + signum)
+
+    previous = signal.signal(signal.SIGTERM, _exit)
+    try:
+        yield
     finally:
-        _drain()  # the runs' logs and events still queued go to the server before it stops
-        del os.environ["PREFECT_API_URL"]
-        server.stop()
+        signal.signal(signal.SIGTERM, previous)
 
 
 def _drain() -> None:
