@@ -3,9 +3,11 @@
 from __future__ import annotations
 
 import json
+import os
 import shutil
 import struct
 import subprocess
+import sys
 from datetime import UTC, datetime, timedelta, timezone
 from pathlib import Path
 
@@ -667,3 +669,39 @@ def test_capture_times_written_with_dashes(tmp_path: Path) -> None:
     for name, text in (("colons", "2020:06:23 15:17:15"), ("dashes", "2020-06-23 15:17:15")):
         tifffile.imwrite(tmp_path / f"{name}.tif", c, metadata=None, extratags=[(306, "s", 0, text, True)])
         assert read_thermal(tmp_path / f"{name}.tif").capture_time == datetime(2020, 6, 23, 15, 17, 15)
+
+
+def test_sdk_parts_beside_libdirp_are_loaded_without_ld_library_path(tmp_path: Path) -> None:
+    """SDK 1.7's libdirp needs libMicro*_Release_x64.so beside it, found by name: damwatch
+    loads what the SDK folder holds first, so no LD_LIBRARY_PATH is needed."""
+    if CC is None:
+        pytest.skip("no C compiler to build the stand-in SDK")
+    sdk = tmp_path / "sdk"
+    sdk.mkdir()
+    (sdk / "micro.c").write_text("int micro_part(void) { return 7; }\n")
+    subprocess.run(
+        [CC, "-shared", "-fPIC", "-Wl,-soname,libMicroFake_Release_x64.so", "-o",
+         str(sdk / "libMicroFake_Release_x64.so"), str(sdk / "micro.c")],
+        check=True,
+    )  # fmt: skip
+    (sdk / "fake_dirp.c").write_text(
+        _FAKE_DIRP + "\nint micro_part(void);\nint fake_micro(void) { return micro_part(); }\n"
+    )
+    subprocess.run(
+        [CC, "-shared", "-fPIC", "-o", str(sdk / "libdirp.so"), str(sdk / "fake_dirp.c"),
+         f"-L{sdk}", "-Wl,--no-as-needed", "-lMicroFake_Release_x64"],
+        check=True,
+    )  # fmt: skip
+    path = tmp_path / "DJI_0009_T.JPG"
+    write_dji_rjpeg_standin(path)
+    env = {k: v for k, v in os.environ.items() if k != "LD_LIBRARY_PATH"}
+    probe = (  # a fresh process: nothing of the SDK loaded yet
+        "import sys; from damwatch.params import ThermalParams;"
+        "from damwatch.thermal.read import read_thermal;"
+        f"print(read_thermal(sys.argv[1], ThermalParams(dji_sdk={str(sdk)!r})).shape)"
+    )
+    r = subprocess.run(
+        [sys.executable, "-c", probe, str(path)], env=env, capture_output=True, text=True, check=False
+    )
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.strip() == "(3, 5)"

@@ -896,7 +896,7 @@ def dji_sdk_in_use(params: ThermalParams | None = None) -> dict[str, Any]:
     dict
         ``named_by`` (``thermal.dji_sdk``, ``DAMWATCH_DJI_TSDK`` or ``None``), ``library``
         (the ``libdirp`` file, or the location named where none is found there) and
-        ``sha256`` (of ``libdirp`` and the ``libv_*`` parts beside it, in name order; ``None``
+        ``sha256`` (of ``libdirp`` and the libraries beside it, in name order; ``None``
         where there is no library).
     """
     where = _dirp_location(params if params is not None else ThermalParams())
@@ -907,7 +907,8 @@ def dji_sdk_in_use(params: ThermalParams | None = None) -> dict[str, Any]:
     except DjiSdkError:
         return {"named_by": where[1], "library": str(where[0]), "sha256": None}
     h = hashlib.sha256()
-    for part in [lib_path, *sorted(lib_path.parent.glob("libv_*" + lib_path.suffix))]:
+    beside = sorted(q for q in lib_path.parent.glob("lib*" + lib_path.suffix + "*") if q != lib_path)
+    for part in [lib_path, *beside]:
         with contextlib.suppress(OSError):
             h.update(part.name.encode() + b"\0" + part.read_bytes())
     return {"named_by": where[1], "library": str(lib_path), "sha256": h.hexdigest()}
@@ -938,13 +939,38 @@ def _dirp_library(where: Path, key: str) -> Path:
     )
 
 
+def _load_sdk_parts(lib_path: Path) -> list[Path]:
+    """Load, globally, the libraries beside ``libdirp`` that it opens by name (``libv_*``,
+    and SDK 1.7's ``libMicro*_Release_x64``), so that no ``LD_LIBRARY_PATH`` is needed.
+
+    One part may need another: the parts are loaded in rounds until a round loads none
+    more. Returns those loaded.
+    """
+    pending = [
+        part
+        for part in sorted(lib_path.parent.glob("lib*" + lib_path.suffix + "*"))
+        if part.name != lib_path.name and part.is_file()
+    ]
+    loaded: list[Path] = []
+    while pending:
+        failed = []
+        for part in pending:
+            try:
+                ctypes.CDLL(str(part), mode=ctypes.RTLD_GLOBAL)
+            except OSError:
+                failed.append(part)
+            else:
+                loaded.append(part)
+        if len(failed) == len(pending):
+            break
+        pending = failed
+    return loaded
+
+
 @functools.lru_cache(maxsize=4)
 def _load_dirp(location: str, key: str) -> ctypes.CDLL:
     lib_path = _dirp_library(Path(location), key)
-    # libdirp loads its vendor parts (libv_*.so beside it) by name: load them first, globally
-    for part in sorted(lib_path.parent.glob("libv_*" + lib_path.suffix)):
-        with contextlib.suppress(OSError):
-            ctypes.CDLL(str(part), mode=ctypes.RTLD_GLOBAL)
+    _load_sdk_parts(lib_path)
     try:
         lib = ctypes.CDLL(str(lib_path))
     except OSError as exc:
