@@ -266,6 +266,8 @@ def sfm(
             typer.echo(f"{key.replace('_', ' ')} → {res[key]}")
     if res.get("prior_warning"):
         typer.echo(f"warning: {res['prior_warning']}")
+    for note in res["notes"]:
+        typer.echo(f"note: {note}")
     typer.echo(f"full log → {log}")
 
 

@@ -25,7 +25,7 @@ from damwatch.params import Params
 from damwatch.projection import Projection
 from damwatch.sfm.gcps import GcpObservation, read_gcp_table
 from damwatch.sfm.model import write_cloud
-from damwatch.sfm.observations import gcp_observations, marker_names
+from damwatch.sfm.observations import gcp_observations, marker_names, unused_gcp_files
 from damwatch.sfm.pairs import systematic_offset
 from damwatch.transform.pairs import write_pairs_csv
 from tasks.georeference import georeference_task
@@ -119,6 +119,7 @@ def sfm_flow(
             pixel_origin=reg.odm_pixel_origin,
             max_distance_m=reg.max_gcp_distance_m,
         )
+    notes = unused_gcp_files(flight, p.sfm.registration.observations, gcp_file=gcp_file, use_gcps=use_gcps)
     write_board_sightings(((b.gcp, b.image, b.u_px, b.v_px) for b in observations), o.gcp_boards)
     geo = georeference_task(workdir, table, projection, control, observations, p.ingest, p.sfm)
     doc = geo.to_dict(prior_offset_m=np.asarray(sfm["offset_m"])) | p.provenance()
@@ -129,9 +130,12 @@ def sfm_flow(
         "images": len(table.records) + len(table.skipped),
         "skipped": [s.reason for s in table.skipped],
         "prior_warning": geo.prior_check.warning if geo.prior_check is not None else None,
+        "notes": notes,
     }
+    doc["unused_gcp_files"] = notes
     if geo.registration is None:
         doc["note"] = "no GCPs: the reconstruction is aligned to the GNSS positions only; no transform fitted"
+        result["notes"] = [*notes, doc["note"]]
         doc["seconds"] = round(time.perf_counter() - t0, 2)
         write_json_atomic(doc, o.registration)
         return result

@@ -97,6 +97,13 @@ def test_without_gcps_the_model_is_aligned_to_gnss_only(exact_twin: Path, tmp_pa
     reg = json.loads((out / "registration.json").read_text())
     assert reg["aligned_to"] == "gnss" and "no transform fitted" in reg["note"]
     assert "transform" not in res and not (out / "transform.json").exists()
+    # the twin's flight holds ODM's gcp_list.txt: the run says it was left out, and why
+    gcp_list = exact_twin / "epochs" / "2024-05-06" / "gcp_list.txt"
+    assert res["notes"] == [
+        f"{gcp_list} (ODM's GCP list) was found but not used: --no-gcps was given",
+        reg["note"],
+    ]
+    assert reg["unused_gcp_files"] == res["notes"][:1]
 
 
 def test_a_gcp_list_in_the_wrong_zone_is_a_clear_error(exact_twin: Path, tmp_path: Path) -> None:

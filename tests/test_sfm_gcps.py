@@ -231,3 +231,27 @@ def test_detected_marker_centres_match_the_projected_gcps(world: TwinWorld, tmp_
     obs, skipped = detect_in_folder(tmp_path, names=names)
     assert {o.image for o in obs} == {"IMG_0.png", "IMG_1.png", "IMG_3.png"}  # IMG_2 shows GCP04 only
     assert [Path(s.source).name for s in skipped] == ["broken.jpg"] and "JPEG" in skipped[0].reason
+
+
+def test_gcp_files_a_run_leaves_out_are_named_with_why(tmp_path: Path) -> None:
+    from damwatch.dataset import EpochData
+    from damwatch.sfm.observations import unused_gcp_files
+
+    epoch = EpochData(tmp_path)
+    assert unused_gcp_files(epoch, "detect", gcp_file=None, use_gcps=True) == []  # none there
+    epoch.gcp_list.write_text("WGS84 UTM 48N\n")
+    coords = tmp_path / "gcps.csv"
+    (line,) = unused_gcp_files(epoch, "detect", gcp_file=None, use_gcps=True)
+    assert line.startswith(f"{epoch.gcp_list} (ODM's GCP list) was found but not used: no GCP coordinates")
+    (line,) = unused_gcp_files(epoch, "detect", gcp_file=coords, use_gcps=True)
+    assert "observations is 'detect'" in line and "set it to odm" in line
+    assert unused_gcp_files(epoch, "odm", gcp_file=coords, use_gcps=True) == []  # used
+    (line,) = unused_gcp_files(epoch, "odm", gcp_file=coords, use_gcps=False)
+    assert line.endswith("not used: --no-gcps was given")
+    epoch.metashape_markers.write_text("marker,image,x,y\n")
+    found = unused_gcp_files(epoch, "odm", gcp_file=coords, use_gcps=True)
+    assert found == [
+        f"{epoch.metashape_markers} (Metashape's marker projections) was found but not used: "
+        "sfm.registration.observations is 'odm' (ODM's gcp_list.txt); "
+        "set it to metashape to take the GCPs' image positions from this file"
+    ]

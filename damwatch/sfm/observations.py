@@ -21,7 +21,7 @@ from damwatch.sfm.gcps import (
     read_odm_gcp_list,
 )
 
-__all__ = ["gcp_observations", "marker_names"]
+__all__ = ["gcp_observations", "marker_names", "unused_gcp_files"]
 
 
 def marker_names(gcp_file: Path, control: list[GroundControl]) -> dict[int, str]:
@@ -89,3 +89,51 @@ def gcp_observations(
         )
         return [row.observation for row in odm.rows]
     return read_metashape_markers(epoch.metashape_markers)
+
+
+_SOURCES = {
+    "detect": "the coded targets found in the images",
+    "odm": "ODM's gcp_list.txt",
+    "metashape": "Metashape's markers.csv",
+}
+
+
+def unused_gcp_files(epoch: EpochData, source: str, *, gcp_file: Path | None, use_gcps: bool) -> list[str]:
+    """One line for each GCP file in the flight's folder that a run leaves out, and why:
+    a surveyor who put ODM's ``gcp_list.txt`` (or Metashape's ``markers.csv``) there
+    expects it to be used, and must be told when it is not.
+
+    Parameters
+    ----------
+    epoch
+        The flight.
+    source
+        ``sfm.registration.observations``: ``detect``, ``odm`` or ``metashape``.
+    gcp_file
+        The GCPs' coordinates file in use (``dam.yaml``'s ``gcp_file`` or ``--gcps``).
+    use_gcps
+        ``False`` under ``--no-gcps``.
+    """
+    lines = []
+    for path, wanted, what in (
+        (epoch.gcp_list, "odm", "ODM's GCP list"),
+        (epoch.metashape_markers, "metashape", "Metashape's marker projections"),
+    ):
+        if not path.is_file():
+            continue
+        if not use_gcps:
+            why = "--no-gcps was given"
+        elif gcp_file is None:
+            why = (
+                "no GCP coordinates file is named (gcp_file in dam.yaml, or --gcps: name,X,Y,Z[,lat,lon,h]); "
+                f"with one, set sfm.registration.observations: {wanted} to take the image positions from it"
+            )
+        elif source != wanted:
+            why = (
+                f"sfm.registration.observations is {source!r} ({_SOURCES.get(source, source)}); "
+                f"set it to {wanted} to take the GCPs' image positions from this file"
+            )
+        else:
+            continue
+        lines.append(f"{path} ({what}) was found but not used: {why}")
+    return lines
