@@ -438,6 +438,8 @@ int fake_destroyed(void) { return destroyed; }
 int fake_sets(void) { return sets; }
 int32_t dirp_create_from_rjpeg(const uint8_t *data, int32_t size, void **ph) {
     if (!data || !ph) return -2;
+    for (int32_t i = 0; i + 8 <= size; i++)  /* as DJI's SDK does on some damaged files */
+        if (memcmp(data + i, "SEGFAULT", 8) == 0) { volatile int *p = 0; *p = 1; }
     if (size < 8 || data[0] != 0xFF || data[1] != 0xD8) return -10;
     int found = 0;
     for (int32_t i = 0; i + 8 <= size; i++) if (memcmp(data + i, "FAKE-RAW", 8) == 0) { found = 1; break; }
@@ -496,6 +498,10 @@ def test_rjpeg_through_the_sdk_binding(
     tmp_path: Path, fake_sdk: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     import ctypes
+
+    import damwatch.thermal.read as reader
+
+    monkeypatch.setattr(reader, "SDK_IN_WORKER", False)  # the stand-in's counters are in this process
 
     lib = ctypes.CDLL(str(fake_sdk / "libdirp.so"))
     path = tmp_path / "DJI_0004_T.JPG"
@@ -705,3 +711,18 @@ def test_sdk_parts_beside_libdirp_are_loaded_without_ld_library_path(tmp_path: P
     )
     assert r.returncode == 0, r.stderr
     assert r.stdout.strip() == "(3, 5)"
+
+
+def test_an_sdk_crash_costs_only_its_image(tmp_path: Path, fake_sdk: Path) -> None:
+    """DJI's SDK segfaults on some damaged R-JPEGs: it runs in a worker process, so the
+    crash skips that image, names it, and the worker is made again for the next."""
+    for name in ("DJI_0001_T.JPG", "DJI_0003_T.JPG"):
+        write_dji_rjpeg_standin(tmp_path / name)
+    bad = tmp_path / "DJI_0002_T.JPG"
+    write_dji_rjpeg_standin(bad)
+    bad.write_bytes(bad.read_bytes().replace(b"FAKE-RAW", b"SEGFAULT", 1))
+    folder = read_thermal_folder(tmp_path, ThermalParams(dji_sdk=str(fake_sdk)))
+    assert [i.path.name for i in folder.images] == ["DJI_0001_T.JPG", "DJI_0003_T.JPG"]
+    (skipped,) = folder.skipped
+    assert skipped.path == bad and "DJI Thermal SDK crashed on this image" in skipped.reason
+    assert "\n" not in skipped.reason

@@ -48,14 +48,18 @@ that capture's wide image (:mod:`damwatch.thermal.camera`).
 
 from __future__ import annotations
 
+import concurrent.futures
+import concurrent.futures.process
 import contextlib
 import ctypes
 import functools
 import hashlib
 import io
 import math
+import multiprocessing
 import os
 import struct
+import threading
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from datetime import UTC, datetime, timedelta, timezone
@@ -536,7 +540,7 @@ def _read_jpeg(path: Path, data: bytes, p: ThermalParams) -> ThermalImage:
         return _read_flir(path, data, flir, exif, p)
     app3 = [(s, e) for m, s, e in layout.segments if m == _APP3]
     if exif.make is not None and exif.make.upper().startswith("DJI") and app3:
-        return _read_dji_rjpeg(path, data, exif, p)
+        return _rjpeg_isolated(path, data, exif, p)
     camera = f" from a {exif.make} {exif.model or ''}".rstrip() if exif.make else ""
     raise _not_radiometric(
         path, f"an 8-bit JPEG{camera} without radiometric data (no FLIR segments, no DJI R-JPEG raw data)"
@@ -1012,13 +1016,81 @@ def _dirp_check(path: Path, call: str, ret: int) -> None:
         raise DjiSdkError(path, f"DJI Thermal SDK {call} failed with {ret} ({name}); {hint}")
 
 
-def _read_dji_rjpeg(path: Path, data: bytes, exif: _JpegExif, p: ThermalParams) -> ThermalImage:
-    model = exif.model or "DJI"
-    where = _dirp_location(p)
+SDK_IN_WORKER = True
+"""Run DJI Thermal SDK in a worker process (``True``), so that the SDK's own crashes (it
+segfaults on some damaged R-JPEGs) cost only that image; ``False`` runs it here."""
+_ERRORS: dict[str, type[ThermalError]] = {
+    c.__name__: c for c in (ThermalError, DjiSdkError, NotRadiometricError)
+}
+
+
+class _SdkWorker:
+    """The one process DJI Thermal SDK runs in: made on first use, made again after a crash."""
+
+    def __init__(self) -> None:
+        self._pool: concurrent.futures.ProcessPoolExecutor | None = None
+        self._lock = threading.Lock()
+
+    def read(
+        self, path: Path, data: bytes, exif: _JpegExif, p: ThermalParams, where: tuple[Path, str]
+    ) -> ThermalImage:
+        with self._lock:
+            if self._pool is None:
+                spawn = multiprocessing.get_context("spawn")
+                self._pool = concurrent.futures.ProcessPoolExecutor(1, mp_context=spawn)
+            pool = self._pool
+        try:
+            outcome = pool.submit(_rjpeg_in_worker, path, data, exif, p, where).result()
+        except concurrent.futures.process.BrokenProcessPool:
+            with self._lock:
+                if self._pool is pool:
+                    self._pool = None
+            pool.shutdown(wait=False, cancel_futures=True)
+            raise DjiSdkError(
+                path,
+                "DJI Thermal SDK crashed on this image (the SDK's own fault: it does so on some "
+                "damaged R-JPEGs, e.g. one without its APP5 segment); the image is skipped: copy it "
+                "from the aircraft again",
+            ) from None
+        if isinstance(outcome, ThermalImage):
+            return outcome
+        kind, named, message = outcome
+        raise _ERRORS.get(kind, ThermalError)(named, message)
+
+
+_SDK_WORKER = _SdkWorker()
+
+
+def _rjpeg_isolated(path: Path, data: bytes, exif: _JpegExif, p: ThermalParams) -> ThermalImage:
+    """:func:`_read_dji_rjpeg` in the SDK's worker process; here where :data:`SDK_IN_WORKER`
+    is off or this is a daemonic process (a Dask worker) that may not have children."""
+    where = _dirp_location(p)  # here: the worker's environment is the one it was started with
     if where is None:
         raise DjiSdkError(
-            path, f"a DJI R-JPEG ({model}) needs DJI Thermal SDK, which damwatch cannot ship: {_TWO_WAYS}"
+            path,
+            f"a DJI R-JPEG ({exif.model or 'DJI'}) needs DJI Thermal SDK, which damwatch cannot ship: "
+            + _TWO_WAYS,
         )
+    if not SDK_IN_WORKER or multiprocessing.current_process().daemon:
+        return _read_dji_rjpeg(path, data, exif, p, where)
+    return _SDK_WORKER.read(path, data, exif, p, where)
+
+
+def _rjpeg_in_worker(
+    path: Path, data: bytes, exif: _JpegExif, p: ThermalParams, where: tuple[Path, str]
+) -> ThermalImage | tuple[str, str, str]:
+    """The worker's side: the image, or its refusal as (class name, the file it names, the
+    message) — damwatch's errors do not survive pickling with their fields."""
+    try:
+        return _read_dji_rjpeg(path, data, exif, p, where)
+    except ThermalError as exc:
+        return type(exc).__name__, str(exc.path), str(exc).removeprefix(f"{exc.path}: ")
+
+
+def _read_dji_rjpeg(
+    path: Path, data: bytes, exif: _JpegExif, p: ThermalParams, where: tuple[Path, str]
+) -> ThermalImage:
+    """An R-JPEG through the SDK at ``where`` (its location and who named it)."""
     lib = _load_dirp(str(where[0]), where[1])
     buf = (ctypes.c_uint8 * len(data)).from_buffer_copy(data)  # valid until dirp_destroy
     handle = ctypes.c_void_p()
