@@ -21,7 +21,7 @@ Example
       - name: toe drain
         polygon: [[-60, 36], [60, 36], [60, 42], [-60, 42]]
     schedule: "0 9 * * 1"       # cron: Mondays 09:00
-    data: /srv/dams/case1       # its flights (epochs/<id>/…): absolute, or below this file's folder (the default)
+    data: /srv/dams/case1       # its flights (epochs/<id>/…): absolute, or below this file (the default)
 """
 
 from __future__ import annotations
@@ -250,10 +250,10 @@ def load_dam_config(path: str | Path) -> DamConfig:
                 "keep the GCP file beside dam.yaml or below it"
             )
         cfg = cfg.model_copy(update={"gcp_file": resolved})
-    data = (root / (cfg.data or ".")).resolve()
-    if cfg.data is not None and not cfg.data.is_absolute() and not data.is_relative_to(root):
+    flights = (root / (cfg.data or ".")).resolve()
+    if cfg.data is not None and not cfg.data.is_absolute() and not flights.is_relative_to(root):
         raise ConfigError(
             f"{path}: data '{cfg.data}' leads outside the config's folder {root}; give the flights' "
             "folder as an absolute path (the operator's explicit choice) or one below dam.yaml"
         )
-    return cfg.model_copy(update={"data": data})
+    return cfg.model_copy(update={"data": flights})
