@@ -2,20 +2,59 @@
 
 The bytes go to a temporary file in the destination's folder, which is then renamed
 over the destination with ``os.replace``: a reader sees the old file or the new one,
-never half of one, and a failed write leaves nothing behind.
+never half of one, and a failed write leaves nothing behind. A writer killed outright
+(SIGKILL, a power cut) leaves its temporary file: each temporary's name holds its
+writer's process id, and the next write into the same folder removes those whose writer
+is gone (:func:`remove_stale_temporaries`).
 """
 
 from __future__ import annotations
 
 import json
 import os
+import re
 import tempfile
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Any, BinaryIO
 
-__all__ = ["atomic_file", "write_json_atomic"]
+__all__ = ["atomic_file", "remove_stale_temporaries", "write_json_atomic"]
+
+_TEMPORARY = re.compile(r"^\..+\.pid(\d+)\.[^.]+\.tmp$")
+
+
+def remove_stale_temporaries(folder: str | Path) -> list[Path]:
+    """Remove the temporary files of :func:`atomic_file` in ``folder`` whose writer process
+    is gone (killed before it could rename or remove them); those removed.
+
+    A temporary of a running process (this one included) is left alone.
+    """
+    removed: list[Path] = []
+    try:
+        entries = list(os.scandir(folder))
+    except OSError:
+        return removed
+    for entry in entries:
+        m = _TEMPORARY.match(entry.name)
+        if m is None or _running(int(m.group(1))):
+            continue
+        try:
+            os.unlink(entry.path)
+        except OSError:
+            continue
+        removed.append(Path(entry.path))
+    return removed
+
+
+def _running(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except (ProcessLookupError, OverflowError):  # gone, or a number no pid can be
+        return False
+    except PermissionError:  # another user's process
+        return True
+    return True
 
 
 @contextmanager
@@ -42,7 +81,8 @@ def atomic_file(path: str | Path, *, durable: bool = True) -> Iterator[BinaryIO]
     """
     target = Path(path)
     target.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=target.parent, prefix=f".{target.name}.", suffix=".tmp")
+    remove_stale_temporaries(target.parent)
+    fd, tmp = tempfile.mkstemp(dir=target.parent, prefix=f".{target.name}.pid{os.getpid()}.", suffix=".tmp")
     try:
         with os.fdopen(fd, "wb") as fh:
             yield fh

@@ -27,7 +27,7 @@ import pandas as pd
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from damwatch.atomic import atomic_file
+from damwatch.atomic import atomic_file, remove_stale_temporaries
 from damwatch.errors import StoreError
 
 __all__ = ["TABLES", "TableSchema", "append", "check_schema_version", "part_files", "read"]
@@ -244,6 +244,10 @@ def append(
     except (pa.ArrowInvalid, pa.ArrowTypeError, ValueError) as exc:
         raise StoreError(f"table '{table}': rows do not fit the schema: {exc}") from None
     target = Path(root) / table / f"dam={dam}" / f"epoch={epoch}" / f"part-{producer}.parquet"
+    if target.parent.parent.is_dir():  # what a killed writer left in this dam's epochs
+        for folder in target.parent.parent.iterdir():
+            if folder.is_dir():
+                remove_stale_temporaries(folder)
     with atomic_file(target) as fh:  # creates the partition folder
         pq.write_table(arrow, fh)
         os.utime(target.parent.parent)  # before the rename, and after it:

@@ -19,6 +19,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+import pandas as pd
 import pyarrow.parquet as pq
 import pytest
 
@@ -127,8 +128,16 @@ def test_a_writer_killed_during_an_append_leaves_whole_parts(tmp_path: Path) -> 
         assert len(frame) == n * len(parts)
         assert run_query(root, f"SELECT count(*) AS n FROM {TABLE}")["n"][0] == n * len(parts)
         start = max(acked, default=start) + 2
-        for tmp in left:  # as an operator would after a crash; not needed by any reader
-            tmp.unlink()
+        if left:  # the next writer to this dam removes what the killed one left
+            whole = pd.DataFrame({
+                "image": "DJI_0001_W.JPG", "class_name": "person", "class_id": np.arange(n, dtype=np.int64),
+                "x0_px": 1.0, "y0_px": 2.0, "x1_px": 3.0, "y1_px": 4.0, "score": -1.0,
+                "width_px": 4000, "height_px": 3000, "model": "next",
+            })  # fmt: skip
+            store.append(
+                root, TABLE, whole, dam="east", epoch="next", crs="local", frame="local", producer="next"
+            )
+            assert _temporaries(root) == [], "a killed writer's temporary file outlived the next write"
     print(f"{REPEATS} kills, {mid_write} inside a write, {len(acked)} appends acknowledged")
     assert acked, "no append was acknowledged before a kill: the writer never got going"
     assert mid_write >= 1, f"none of {REPEATS} kills landed inside a write (no temporary file left)"
