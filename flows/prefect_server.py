@@ -23,6 +23,7 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import json
+import logging
 import os
 import signal
 import threading
@@ -242,8 +243,17 @@ def _sigterm_as_exit() -> Iterator[None]:
 
 
 def _drain() -> None:
+    """Send the runs' queued logs and events to the server before it stops. The workers'
+    "Still processing items: N remaining..." while they drain is progress, not a warning
+    for the console (on a loaded machine it made a one-line error two lines)."""
     from prefect.events.worker import EventsWorker
     from prefect.logging.handlers import APILogWorker
 
     for worker in (APILogWorker, EventsWorker):
-        worker.drain_all(timeout=10)
+        logger = logging.getLogger(worker.__name__)  # Prefect's services log under their class name
+        level = logger.level
+        logger.setLevel(logging.ERROR)
+        try:
+            worker.drain_all(timeout=10)
+        finally:
+            logger.setLevel(level)

@@ -150,7 +150,8 @@ def test_the_shipped_detector_is_what_the_lock_says(tmp_path: Path) -> None:
     status = json.loads(_run([dvc, "status", "--json", *DETECTOR_STAGES], tmp_path, env).strip() or "{}")
     assert status == {}, f"the detector stages are not up to date (run dvc repro, commit): {status}"
     side = json.loads((REPO / "data" / "models" / "detector.json").read_text())
-    assert side["variant"] and (REPO / "data" / "models" / "detector.safetensors").stat().st_size < 15e6
+    # small enough for git: yolov8 n in float32 with its batch-norm statistics is 15.1 MB
+    assert side["variant"] and (REPO / "data" / "models" / "detector.safetensors").stat().st_size < 20e6
 
 
 def test_the_training_params_are_those_dvc_watches() -> None:
