@@ -411,18 +411,15 @@ def _read_tiff(path: Path, data: bytes) -> ThermalImage:
         source = "tiff_centikelvin"
         celsius = arr.astype(np.float32) / np.float32(100.0) - np.float32(_KELVIN)
         celsius[arr == 0] = np.nan
-        scale = "centi-kelvin"
     elif arr.dtype in (np.float32, np.float64):
         source = "tiff_celsius"
         celsius = arr.astype(np.float32)
-        scale = "°C"
     else:
         raise ThermalError(
             path,
             f"TIFF samples are {arr.dtype}; damwatch reads 16-bit unsigned centi-kelvin or 32-bit float °C "
             "(DJI Thermal Analysis Tool's exports)",
         )
-    _check_plausible(path, celsius, scale)
     return ThermalImage(
         path,
         celsius,
@@ -444,18 +441,7 @@ def _read_png(path: Path, data: bytes) -> ThermalImage:
     )
 
 
-def _check_plausible(path: Path, celsius: NDArray[np.float32], scale: str) -> None:
-    finite = celsius[np.isfinite(celsius)]
-    if finite.size == 0:
-        raise ThermalError(path, "image has no valid temperature (all no-data)")
-    med = float(np.median(finite))
-    lo, hi = _PLAUSIBLE_C
-    if not lo <= med <= hi:
-        raise ThermalError(
-            path,
-            f"values read as {scale} give a median of {med:.1f} °C, not an outdoor scene; "
-            f"this TIFF is not in {scale} (a raw-count or other export?): export temperatures instead",
-        )
+_TIFF_SCALES = {"tiff_centikelvin": "centi-kelvin", "tiff_celsius": "°C"}
 
 
 def _in_range(image: ThermalImage, p: ThermalParams) -> ThermalImage:
@@ -469,6 +455,13 @@ def _in_range(image: ThermalImage, p: ThermalParams) -> ThermalImage:
         raise ThermalError(path, "image has no valid temperature (all no-data)")
     med = float(np.median(celsius[finite]))
     if not _PLAUSIBLE_C[0] <= med <= _PLAUSIBLE_C[1]:
+        scale = _TIFF_SCALES.get(image.source)
+        if scale is not None:  # a TIFF's numbers are final: most likely another export's scale
+            raise ThermalError(
+                path,
+                f"values read as {scale} give a median of {med:.1f} °C, not an outdoor scene; "
+                f"this TIFF is not in {scale} (a raw-count or other export?): export temperatures instead",
+            )
         raise ThermalError(
             path,
             f"its temperatures have a median of {med:.1f} °C, not an outdoor scene "
@@ -911,8 +904,7 @@ def dji_sdk_in_use(params: ThermalParams | None = None) -> dict[str, Any]:
     except DjiSdkError:
         return {"named_by": where[1], "library": str(where[0]), "sha256": None}
     h = hashlib.sha256()
-    beside = sorted(q for q in lib_path.parent.glob("lib*" + lib_path.suffix + "*") if q != lib_path)
-    for part in [lib_path, *beside]:
+    for part in [lib_path, *_sdk_parts(lib_path)]:
         with contextlib.suppress(OSError):
             h.update(part.name.encode() + b"\0" + part.read_bytes())
     return {"named_by": where[1], "library": str(lib_path), "sha256": h.hexdigest()}
@@ -943,6 +935,15 @@ def _dirp_library(where: Path, key: str) -> Path:
     )
 
 
+def _sdk_parts(lib_path: Path) -> list[Path]:
+    """The libraries beside ``libdirp`` (``lib*.so*``), in name order."""
+    return sorted(
+        q
+        for q in lib_path.parent.glob("lib*" + lib_path.suffix + "*")
+        if q.name != lib_path.name and q.is_file()
+    )
+
+
 def _load_sdk_parts(lib_path: Path) -> list[Path]:
     """Load, globally, the libraries beside ``libdirp`` that it opens by name (``libv_*``,
     and SDK 1.7's ``libMicro*_Release_x64``), so that no ``LD_LIBRARY_PATH`` is needed.
@@ -950,11 +951,7 @@ def _load_sdk_parts(lib_path: Path) -> list[Path]:
     One part may need another: the parts are loaded in rounds until a round loads none
     more. Returns those loaded.
     """
-    pending = [
-        part
-        for part in sorted(lib_path.parent.glob("lib*" + lib_path.suffix + "*"))
-        if part.name != lib_path.name and part.is_file()
-    ]
+    pending = _sdk_parts(lib_path)
     loaded: list[Path] = []
     while pending:
         failed = []
