@@ -130,6 +130,7 @@ def prefect_server(say: Callable[[str], None] = lambda _line: None) -> Iterator[
     end_orphaned_servers(records)
     with _sigterm_as_exit():
         server = SubprocessASGIServer()
+        record: Path | None = None
         try:
             try:
                 server.start(timeout=STARTUP_TIMEOUT_S)
@@ -146,11 +147,10 @@ def prefect_server(say: Callable[[str], None] = lambda _line: None) -> Iterator[
             finally:
                 _drain()  # the runs' logs and events still queued go to the server before it stops
                 del os.environ["PREFECT_API_URL"]
-                server.stop()
-                if record is not None:
-                    record.unlink(missing_ok=True)
-        finally:
-            server.stop()  # also when the start failed half-way (a no-op once stopped)
+        finally:  # also when the start failed half-way
+            server.stop()
+            if record is not None:
+                record.unlink(missing_ok=True)
 
 
 def end_orphaned_servers(records: Path) -> list[int]:
