@@ -246,7 +246,7 @@ def append(
     target = Path(root) / table / f"dam={dam}" / f"epoch={epoch}" / f"part-{producer}.parquet"
     if target.parent.parent.is_dir():  # what a killed writer left in this dam's epochs
         for folder in target.parent.parent.iterdir():
-            if folder.is_dir():
+            if folder.is_dir() and folder != target.parent:  # atomic_file sweeps its own folder
                 remove_stale_temporaries(folder)
     with atomic_file(target) as fh:  # creates the partition folder
         pq.write_table(arrow, fh)
