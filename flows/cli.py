@@ -1220,6 +1220,11 @@ def _quiet_user_errors() -> None:
 
     for name in ("prefect.task_runs", "prefect.flow_runs"):
         logging.getLogger(name).addFilter(_NoTracebackForUserErrors())
+    # Prefect's background workers (named by their class) warn "Still processing items"
+    # while they drain their queues at exit on a busy machine: housekeeping, not news for
+    # the user, and it would follow a one-line error. Their errors still show.
+    for name in ("EventsWorker", "APILogWorker"):
+        logging.getLogger(name).setLevel(logging.ERROR)
 
 
 def main(argv: list[str] | None = None) -> None:

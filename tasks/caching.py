@@ -2,7 +2,8 @@
 
 A task's key hashes what decides its result and nothing else:
 
-* the *contents* of every input file (``pathlib.Path`` arguments), not their names;
+* every input file (``pathlib.Path`` arguments) by its *name and contents*, not its folder:
+  a moved file still hits, a renamed one does not (a per-image result names its image);
 * every other argument — pydantic params sections by their canonical JSON;
 * the source of the modules the task's module imports, directly or not, within
   ``damwatch`` and ``tasks`` (its *import closure*, found statically): a change to any

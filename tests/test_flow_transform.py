@@ -37,10 +37,15 @@ def test_cache_hits_and_misses(tmp_path: Path) -> None:
     assert out.exists()  # outputs are written from the cached result
     assert len(store.read(tables, "transform_residuals", dam="demo")) == 34  # replaced, not doubled
 
-    # same bytes under another name: still a hit (contents, not paths)
+    # the same file in another folder: still a hit (name and contents, not the folder)
+    moved = tmp_path / "moved" / pairs.name
+    moved.parent.mkdir()
+    shutil.copy(pairs, moved)
+    assert fit_transform_flow(dam, moved, out, tables, TransformParams(), epoch="e1")["cached"] is True
+    # the same bytes under another name: a miss (a result may name its input file)
     copy = tmp_path / "copy.csv"
     shutil.copy(pairs, copy)
-    assert fit_transform_flow(dam, copy, out, tables, TransformParams(), epoch="e1")["cached"] is True
+    assert fit_transform_flow(dam, copy, out, tables, TransformParams(), epoch="e1")["cached"] is False
 
     # one byte changed: a miss
     text = copy.read_bytes()

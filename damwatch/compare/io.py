@@ -61,6 +61,7 @@ from damwatch.compare.las import one_line, read_las
 from damwatch.compare.pcd import read_pcd
 from damwatch.compare.ply import read_ply, read_ply_header
 from damwatch.compare.text import read_text
+from damwatch.compare.voxel import voxel_subsample
 from damwatch.errors import InputFileError
 
 __all__ = [
@@ -190,20 +191,6 @@ def _read_cloud(src: Path, voxel_m: float | None) -> Cloud:
         points = points[keep]
         colours = colours[keep] if len(colours) else colours
     return Cloud(np.ascontiguousarray(points, dtype=np.float64), colours, str(src), n_read)
-
-
-def voxel_subsample(points_m: FloatArray, voxel_m: float) -> NDArray[np.int64]:
-    """Indices (increasing) of the first point in each cube of side ``voxel_m``, metres.
-
-    Non-finite rows are never kept. The cubes' edges lie on multiples of ``voxel_m``.
-    """
-    pts = np.asarray(points_m, dtype=np.float64)
-    finite = np.flatnonzero(np.all(np.isfinite(pts), axis=1))
-    if finite.size == 0:
-        return np.zeros(0, dtype=np.int64)
-    keys = np.floor(pts[finite] / voxel_m).astype(np.int64)
-    _, first = np.unique(keys, axis=0, return_index=True)
-    return np.asarray(np.sort(finite[first]), dtype=np.int64)
 
 
 def _check_finite(points: FloatArray, src: Path) -> None:

@@ -41,6 +41,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from damwatch.compare._tables import check_body_size, quote
+from damwatch.compare.voxel import voxel_subsample
 from damwatch.errors import InputFileError
 
 __all__ = [
@@ -309,7 +310,7 @@ def read_points_chunked(
         Its header.
     voxel_m
         Voxel side, metres, or None for every point (see
-        :func:`damwatch.compare.io.voxel_subsample`).
+        :func:`damwatch.compare.voxel.voxel_subsample`).
     chunk_points
         Points per chunk.
 
@@ -329,8 +330,6 @@ def read_points_chunked(
         header's bounds. laspy's own exceptions pass through (the callers wrap them).
     """
     import laspy
-
-    from damwatch.compare.io import voxel_subsample
 
     parts: list[FloatArray] = []
     colour_parts: list[NDArray[np.uint8]] = []
