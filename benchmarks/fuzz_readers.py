@@ -15,7 +15,9 @@ Readers and their seed files (written once, small, under a temporary folder):
   1.3, 1.4 and LAZ (laspy, lazrs): a few hundred float64 points at UTM-sized coordinates;
 * ``thermal``: :func:`damwatch.thermal.read.read_thermal` on a 16-bit centi-kelvin TIFF, a
   float32 °C TIFF, a FLIR radiometric JPEG and a DJI R-JPEG stand-in (the tests' writers;
-  read without DJI's SDK, so the seed itself is refused);
+  read without DJI's SDK, so the seed itself is refused), and another R-JPEG stand-in read
+  through the tests' stand-in SDK (``libdirp.so`` compiled from ``tests/_flir.py``, where a
+  C compiler is found; run in damwatch's SDK worker process, as a real SDK is);
 * ``images``: :func:`damwatch.ingest.dji.read_dji_metadata` and
   :func:`damwatch.detect.data.load_image` on a small wide JPEG with DJI EXIF/XMP metadata;
 * ``gcps``: :func:`damwatch.sfm.gcps.read_gcp_table` (the twin's ``gcps.csv``),
@@ -336,7 +338,33 @@ def thermal_seeds(folder: Path) -> list[Seed]:
     write_dji_rjpeg_standin(dji)
     seeds = [Seed("thermal", "thermal", p, "tiff", _tiff_header_end(p.read_bytes())) for p in (ck, c32)]
     seeds += [Seed("thermal", "thermal", p, "jpeg", _jpeg_header_end(p.read_bytes())) for p in (flir, dji)]
+    if os.environ.get(FAKE_DIRP_ENV):  # the same kind of file, read through the stand-in SDK
+        sdk_file = folder / "dji_rjpeg_sdk_T.jpg"
+        write_dji_rjpeg_standin(sdk_file)
+        seeds.append(
+            Seed("thermal", "thermal_sdk", sdk_file, "jpeg", _jpeg_header_end(sdk_file.read_bytes()))
+        )
     return seeds
+
+
+FAKE_DIRP_ENV = "DAMWATCH_FUZZ_FAKE_DIRP"
+"""Names the tests' stand-in ``libdirp.so`` (built by :func:`build_fake_sdk`) to the workers."""
+
+
+def build_fake_sdk(folder: Path) -> Path | None:
+    """Compile the tests' stand-in DJI Thermal SDK into ``folder`` (``None`` without a C
+    compiler) and name it to the workers started after (:data:`FAKE_DIRP_ENV`)."""
+    cc = shutil.which("cc") or shutil.which("gcc")
+    if cc is None:
+        return None
+    if str(ROOT) not in sys.path:
+        sys.path.insert(0, str(ROOT))
+    from tests._flir import build_fake_dirp
+
+    folder.mkdir(parents=True, exist_ok=True)
+    lib = build_fake_dirp(folder, cc) / "libdirp.so"
+    os.environ[FAKE_DIRP_ENV] = str(lib)
+    return lib
 
 
 DJI_LAT, DJI_LON = 29.600123456789, 106.500987654321
@@ -858,7 +886,11 @@ def _cloud_facts(path: Path) -> Facts:
 def _thermal_facts(path: Path) -> Facts:
     from damwatch.thermal.read import read_thermal
 
-    c = np.asarray(read_thermal(path, None).celsius, dtype=np.float64)
+    return _temperature_facts(read_thermal(path, None).celsius)
+
+
+def _temperature_facts(celsius: Any) -> Facts:
+    c = np.asarray(celsius, dtype=np.float64)
     good = c[np.isfinite(c)]
     if not good.size:
         return {"n_finite": 0, "shape": list(c.shape)}
@@ -869,6 +901,13 @@ def _thermal_facts(path: Path) -> Facts:
         "max_c": float(good.max()),
         "median_c": float(np.median(good)),
     }
+
+
+def _thermal_sdk_facts(path: Path) -> Facts:
+    from damwatch.params import ThermalParams
+    from damwatch.thermal.read import read_thermal
+
+    return _temperature_facts(read_thermal(path, ThermalParams(dji_sdk=os.environ[FAKE_DIRP_ENV])).celsius)
 
 
 def _dji_facts(path: Path) -> Facts:
@@ -931,6 +970,7 @@ def _metashape_facts(path: Path) -> Facts:
 WORKER_READERS: dict[str, Callable[[Path], Facts]] = {
     "cloud": _cloud_facts,
     "thermal": _thermal_facts,
+    "thermal_sdk": _thermal_sdk_facts,
     "dji_metadata": _dji_facts,
     "load_image": _load_image_facts,
     "gcp_table": _gcp_table_facts,
@@ -1241,6 +1281,7 @@ def main() -> None:
     doc_readers: dict[str, dict[str, dict[str, Any]]] = {}
     with tempfile.TemporaryDirectory(prefix="damwatch-fuzz-") as tmp:
         work = Path(tmp)
+        fake_sdk = build_fake_sdk(work / "tsdk") if "thermal" in args.readers else None
         worker = Worker(args.memory_gb, work / "worker.log")
         try:
             for group in args.readers:
@@ -1265,6 +1306,7 @@ def main() -> None:
             "restarts": worker.restarts,
             "start_s_total": worker.start_s,
         },
+        "fake_sdk": fake_sdk is not None,  # R-JPEGs also read through the tests' stand-in SDK
         "outcomes": list(OUTCOMES),
         "totals": t,
         "faults": t["crash"] + t["hang"] + t["uncaught"] + t["accepted_wrong"],

@@ -222,3 +222,89 @@ def write_dji_rjpeg_standin(path: Path, *, model: str = "ZH20T", raw: bool = Tru
     if raw:
         segments += [app_segment(0xE3, b"FAKE-RAW" + bytes(4000)) for _ in range(3)]
     path.write_bytes(jpeg_with_segments(np.full((16, 20), 90, np.uint8), segments))
+
+
+# A stand-in for libdirp.so written to DJI's dirp_api.h (the documented structs and six
+# calls): it tests damwatch's ctypes binding (argument types, struct layout, byte sizes,
+# parameters read and set, the handle always destroyed), not DJI's own library, which
+# cannot be run here.
+FAKE_DIRP_SOURCE = r"""
+#include <stdint.h>
+#include <stdlib.h>
+#include <string.h>
+#pragma pack(push, 1)
+typedef struct { int32_t width; int32_t height; } dirp_resolution_t;
+typedef struct {
+    float distance; float humidity; float emissivity; float reflection;
+} dirp_measurement_params_t;
+#pragma pack(pop)
+typedef struct { int32_t w, h; dirp_measurement_params_t m; int sets; } ctx_t;
+static int destroyed = 0, sets = 0;
+int fake_destroyed(void) { return destroyed; }
+int fake_sets(void) { return sets; }
+int32_t dirp_create_from_rjpeg(const uint8_t *data, int32_t size, void **ph) {
+    if (!data || !ph) return -2;
+    for (int32_t i = 0; i + 8 <= size; i++)  /* as DJI's SDK does on some damaged files */
+        if (memcmp(data + i, "SEGFAULT", 8) == 0) { volatile int *p = 0; *p = 1; }
+    if (size < 8 || data[0] != 0xFF || data[1] != 0xD8) return -10;
+    int found = 0;
+    for (int32_t i = 0; i + 8 <= size; i++) if (memcmp(data + i, "FAKE-RAW", 8) == 0) { found = 1; break; }
+    if (!found) return -7;
+    ctx_t *c = calloc(1, sizeof(ctx_t));
+    c->w = 5; c->h = 3;
+    c->m.distance = 5.0f; c->m.humidity = 70.0f; c->m.emissivity = 1.0f; c->m.reflection = 23.0f;
+    *ph = c;
+    return 0;
+}
+int32_t dirp_destroy(void *h) { if (!h) return -9; free(h); destroyed++; return 0; }
+int32_t dirp_get_rjpeg_resolution(void *h, dirp_resolution_t *r) {
+    ctx_t *c = h; r->width = c->w; r->height = c->h; return 0;
+}
+int32_t dirp_get_measurement_params(void *h, dirp_measurement_params_t *m) { *m = ((ctx_t *)h)->m; return 0; }
+int32_t dirp_set_measurement_params(void *h, const dirp_measurement_params_t *m) {
+    if (m->distance < 1 || m->distance > 25 || m->humidity < 20 || m->humidity > 100
+        || m->emissivity < 0.1f || m->emissivity > 1.0f
+        || m->reflection < -40 || m->reflection > 500) return -3;
+    ((ctx_t *)h)->m = *m; sets++; return 0;
+}
+int32_t dirp_measure(void *h, int16_t *t, int32_t size) {
+    ctx_t *c = h;
+    if (size != c->w * c->h * (int32_t)sizeof(int16_t)) return -8;
+    for (int i = 0; i < c->w * c->h; i++) t[i] = (int16_t)(200 + 5 * i);
+    return 0;
+}
+int32_t dirp_measure_ex(void *h, float *t, int32_t size) {
+    ctx_t *c = h;
+#ifdef ONLY_INT16
+    return -12;
+#endif
+    if (size != c->w * c->h * (int32_t)sizeof(float)) return -8;
+    for (int i = 0; i < c->w * c->h; i++)
+        t[i] = 20.0f + 0.5f * i + 10.0f * (1.0f - c->m.emissivity) + 0.01f * c->m.distance
+               + 0.001f * c->m.humidity + 0.1f * c->m.reflection;
+    return 0;
+}
+"""
+
+
+def build_fake_dirp(folder: Path, cc: str, *defines: str) -> Path:
+    """Compile :data:`FAKE_DIRP_SOURCE` into ``folder/libdirp.so`` with the C compiler ``cc``
+    (``defines``: e.g. ``"ONLY_INT16"``); ``folder``."""
+    import subprocess
+
+    (folder / "fake_dirp.c").write_text(FAKE_DIRP_SOURCE)
+    flags = [f"-D{d}" for d in defines]
+    subprocess.run(
+        [
+            cc,
+            "-shared",
+            "-fPIC",
+            "-O1",
+            *flags,
+            "-o",
+            str(folder / "libdirp.so"),
+            str(folder / "fake_dirp.c"),
+        ],
+        check=True,
+    )
+    return folder

@@ -32,7 +32,15 @@ from damwatch.thermal.read import (
     read_thermal,
     read_thermal_folder,
 )
-from tests._flir import ATMOSPHERE, PLANCK, counts_from_celsius, write_dji_rjpeg_standin, write_flir_jpeg
+from tests._flir import (
+    ATMOSPHERE,
+    FAKE_DIRP_SOURCE,
+    PLANCK,
+    build_fake_dirp,
+    counts_from_celsius,
+    write_dji_rjpeg_standin,
+    write_flir_jpeg,
+)
 
 EXIFTOOL = shutil.which("exiftool")
 CC = shutil.which("cc") or shutil.which("gcc")
@@ -181,6 +189,28 @@ def test_unknown_missing_and_truncated_files(tmp_path: Path) -> None:
     with pytest.raises(ThermalError, match="JPEG is truncated") as exc:
         read_thermal(tmp_path / "cut.jpg")
     assert issubclass(exc.type, InputFileError)
+
+
+def test_a_tiff_declaring_more_pixels_than_a_thermal_image_is_refused_before_decoding(
+    tmp_path: Path,
+) -> None:
+    import io
+    import struct
+
+    import tifffile
+
+    buf = io.BytesIO()
+    tifffile.imwrite(buf, np.full((8, 8), 30000, np.uint16))
+    data = bytearray(buf.getvalue())
+    page = tifffile.TiffFile(io.BytesIO(bytes(data))).pages.first
+    for tag in page.tags.values():  # the header says 60000 × 60000 (7.2 GB of samples)
+        if tag.name in ("ImageWidth", "ImageLength"):
+            struct.pack_into({3: "<H", 4: "<I"}[int(tag.dtype)], data, tag.valueoffset, 60000)
+    (tmp_path / "big.tif").write_bytes(bytes(data))
+    with pytest.raises(
+        ThermalError, match=r"TIFF declares 60000×60000 pixels, more than a thermal image has"
+    ):
+        read_thermal(tmp_path / "big.tif")
 
 
 # --------------------------------------------------------------------------- FLIR
@@ -418,80 +448,11 @@ def test_an_sdk_path_that_is_not_a_loadable_library_is_one_clear_line(
         read_thermal(path, ThermalParams(dji_sdk=str(tmp_path / "nowhere" / "libdirp.so")))
 
 
-# A stand-in for libdirp.so written to DJI's dirp_api.h (the documented structs and six
-# calls): it tests damwatch's ctypes binding (argument types, struct layout, byte sizes,
-# parameters read and set, the handle always destroyed), not DJI's own library, which
-# cannot be run here.
-_FAKE_DIRP = r"""
-#include <stdint.h>
-#include <stdlib.h>
-#include <string.h>
-#pragma pack(push, 1)
-typedef struct { int32_t width; int32_t height; } dirp_resolution_t;
-typedef struct {
-    float distance; float humidity; float emissivity; float reflection;
-} dirp_measurement_params_t;
-#pragma pack(pop)
-typedef struct { int32_t w, h; dirp_measurement_params_t m; int sets; } ctx_t;
-static int destroyed = 0, sets = 0;
-int fake_destroyed(void) { return destroyed; }
-int fake_sets(void) { return sets; }
-int32_t dirp_create_from_rjpeg(const uint8_t *data, int32_t size, void **ph) {
-    if (!data || !ph) return -2;
-    for (int32_t i = 0; i + 8 <= size; i++)  /* as DJI's SDK does on some damaged files */
-        if (memcmp(data + i, "SEGFAULT", 8) == 0) { volatile int *p = 0; *p = 1; }
-    if (size < 8 || data[0] != 0xFF || data[1] != 0xD8) return -10;
-    int found = 0;
-    for (int32_t i = 0; i + 8 <= size; i++) if (memcmp(data + i, "FAKE-RAW", 8) == 0) { found = 1; break; }
-    if (!found) return -7;
-    ctx_t *c = calloc(1, sizeof(ctx_t));
-    c->w = 5; c->h = 3;
-    c->m.distance = 5.0f; c->m.humidity = 70.0f; c->m.emissivity = 1.0f; c->m.reflection = 23.0f;
-    *ph = c;
-    return 0;
-}
-int32_t dirp_destroy(void *h) { if (!h) return -9; free(h); destroyed++; return 0; }
-int32_t dirp_get_rjpeg_resolution(void *h, dirp_resolution_t *r) {
-    ctx_t *c = h; r->width = c->w; r->height = c->h; return 0;
-}
-int32_t dirp_get_measurement_params(void *h, dirp_measurement_params_t *m) { *m = ((ctx_t *)h)->m; return 0; }
-int32_t dirp_set_measurement_params(void *h, const dirp_measurement_params_t *m) {
-    if (m->distance < 1 || m->distance > 25 || m->humidity < 20 || m->humidity > 100
-        || m->emissivity < 0.1f || m->emissivity > 1.0f
-        || m->reflection < -40 || m->reflection > 500) return -3;
-    ((ctx_t *)h)->m = *m; sets++; return 0;
-}
-int32_t dirp_measure(void *h, int16_t *t, int32_t size) {
-    ctx_t *c = h;
-    if (size != c->w * c->h * (int32_t)sizeof(int16_t)) return -8;
-    for (int i = 0; i < c->w * c->h; i++) t[i] = (int16_t)(200 + 5 * i);
-    return 0;
-}
-int32_t dirp_measure_ex(void *h, float *t, int32_t size) {
-    ctx_t *c = h;
-#ifdef ONLY_INT16
-    return -12;
-#endif
-    if (size != c->w * c->h * (int32_t)sizeof(float)) return -8;
-    for (int i = 0; i < c->w * c->h; i++)
-        t[i] = 20.0f + 0.5f * i + 10.0f * (1.0f - c->m.emissivity) + 0.01f * c->m.distance
-               + 0.001f * c->m.humidity + 0.1f * c->m.reflection;
-    return 0;
-}
-"""
-
-
 @pytest.fixture(scope="module")
 def fake_sdk(tmp_path_factory: pytest.TempPathFactory) -> Path:
     if CC is None:
         pytest.skip("no C compiler to build the stand-in SDK")
-    folder = tmp_path_factory.mktemp("tsdk")
-    (folder / "fake_dirp.c").write_text(_FAKE_DIRP)
-    subprocess.run(
-        [CC, "-shared", "-fPIC", "-O1", "-o", str(folder / "libdirp.so"), str(folder / "fake_dirp.c")],
-        check=True,
-    )
-    return folder
+    return build_fake_dirp(tmp_path_factory.mktemp("tsdk"), CC)
 
 
 def test_rjpeg_through_the_sdk_binding(
@@ -536,10 +497,7 @@ def test_rjpeg_measured_in_tenths_where_the_sdk_has_no_float_measure(tmp_path: P
     assert CC is not None
     folder = tmp_path / "int16"
     folder.mkdir()
-    src = fake_sdk / "fake_dirp.c"
-    subprocess.run(
-        [CC, "-shared", "-fPIC", "-DONLY_INT16", "-o", str(folder / "libdirp.so"), str(src)], check=True
-    )
+    build_fake_dirp(folder, CC, "ONLY_INT16")
     path = tmp_path / "DJI_0009_T.JPG"
     write_dji_rjpeg_standin(path)
     img = read_thermal(path, ThermalParams(dji_sdk=str(folder / "libdirp.so")))
@@ -691,7 +649,7 @@ def test_sdk_parts_beside_libdirp_are_loaded_without_ld_library_path(tmp_path: P
         check=True,
     )  # fmt: skip
     (sdk / "fake_dirp.c").write_text(
-        _FAKE_DIRP + "\nint micro_part(void);\nint fake_micro(void) { return micro_part(); }\n"
+        FAKE_DIRP_SOURCE + "\nint micro_part(void);\nint fake_micro(void) { return micro_part(); }\n"
     )
     subprocess.run(
         [CC, "-shared", "-fPIC", "-o", str(sdk / "libdirp.so"), str(sdk / "fake_dirp.c"),

@@ -110,6 +110,9 @@ _KELVIN = 273.15
 _PLAUSIBLE_C = (-60.0, 150.0)  # median of an outdoor survey image, °C
 _TIFF_MAGIC = (b"II*\x00", b"MM\x00*", b"II+\x00", b"MM\x00+")
 _PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
+MAX_THERMAL_PIXELS = 4096 * 4096
+"""The most pixels a thermal image may declare (radiometric cameras have 640×512 or
+1280×1024): a header that declares more is refused before anything is allocated."""
 _FLIR_APP1 = b"FLIR\x00"
 _APP1, _APP3 = 0xE1, 0xE3
 _FFF_RAW_DATA, _FFF_CAMERA_INFO = 1, 32
@@ -389,12 +392,25 @@ def _not_radiometric(path: Path, what: str) -> NotRadiometricError:
     )
 
 
+def _check_pixels(path: Path, what: str, pixels: float, shape: Any) -> None:
+    if pixels > MAX_THERMAL_PIXELS:
+        dims = "×".join(str(int(d)) for d in shape)
+        raise ThermalError(
+            path,
+            f"{what} declares {dims} pixels, more than a thermal image has ({MAX_THERMAL_PIXELS:,} at "
+            "most); the file is damaged or is not a thermal image",
+        )
+
+
 def _read_tiff(path: Path, data: bytes) -> ThermalImage:
     try:
         with tifffile.TiffFile(io.BytesIO(data)) as tif:
             page = tif.pages.first
+            _check_pixels(path, "TIFF", float(np.prod(page.shape, dtype=np.float64)), page.shape)
             arr = np.asarray(page.asarray())
             tags = {t.name: t.value for t in page.tags.values() if t.name in ("Model", "DateTime")}
+    except ThermalError:
+        raise
     except Exception as exc:  # tifffile raises many kinds on a damaged file
         raise ThermalError(
             path, f"TIFF cannot be decoded ({_one_line(exc)}); the file is damaged: copy or export it again"
@@ -706,6 +722,7 @@ def _flir_raw(path: Path, rec: bytes) -> NDArray[np.uint16]:
     body = rec[0x20:]
     if width == 0 or height == 0:
         raise ThermalError(path, f"FLIR raw image is {width}×{height} pixels; the file is damaged")
+    _check_pixels(path, "FLIR raw image", float(width) * height, (width, height))
     if body[:8] == _PNG_MAGIC:
         img = cv2.imdecode(np.frombuffer(body, np.uint8), cv2.IMREAD_UNCHANGED)
         if img is None or img.dtype != np.uint16 or img.ndim != 2:
@@ -713,7 +730,12 @@ def _flir_raw(path: Path, rec: bytes) -> NDArray[np.uint16]:
         raw = img.byteswap()  # FLIR writes its PNG's 16-bit words little-endian (ExifTool)
     elif body[:4] in _TIFF_MAGIC:
         try:
-            raw = np.asarray(tifffile.imread(io.BytesIO(body)))
+            with tifffile.TiffFile(io.BytesIO(body)) as tif:
+                page = tif.pages.first
+                _check_pixels(path, "FLIR raw TIFF", float(np.prod(page.shape, dtype=np.float64)), page.shape)
+                raw = np.asarray(page.asarray())
+        except ThermalError:
+            raise
         except Exception as exc:  # tifffile raises many kinds on damaged data
             raise ThermalError(path, f"FLIR raw TIFF cannot be decoded ({_one_line(exc)})") from None
     else:
