@@ -163,6 +163,7 @@ thermal:                    # seepage: the stated criterion (damwatch/thermal/cr
   ring_width_m: 2.0         # … this wide, in 8 sectors …
   enclosure_sectors: 6      # … this many warmer than the region by dt_min_k
   fuse_overlap: 0.2         # one anomaly: dam-frame polygons overlapping by this share of the smaller
+  alarm_min_views: 2        # an alarm is found in this many images; fewer: "unconfirmed"
   dji_sdk: null             # DJI R-JPEGs: your DJI Thermal SDK's libdirp.so (or its folder); null: $DAMWATCH_DJI_TSDK
   override_measurement: false  # false: each JPEG's own recorded values, the four below only where it has none
   emissivity: 0.95          # wet grass, soil

@@ -3,7 +3,8 @@
 Usage::
 
     python benchmarks/thermal_seepage.py --out benchmarks/results/thermal_seepage.json \\
-        [--flights case1:1,case1:2,case1:3,case2:1,case2:2] [--grid-reps 3] [--series case1:4]
+        [--flights case1:1,case1:2,case1:3,case2:1,case2:2] [--grid-reps 3] [--series case1:4] \\
+        [--confirm case1:31,case2:32] [--skip flights,grid,series,confirm]
 
 Parts (``params.yaml``'s ``thermal:`` criterion unchanged, nothing tuned to the twin):
 
@@ -20,6 +21,10 @@ Parts (``params.yaml``'s ``thermal:`` criterion unchanged, nothing tuned to the 
   axis) of the patch centre. Plot: ``thermal_detection_limit.png``.
 * **series** — a three-epoch twin (S01 grows ×1.3 a month, S02 appears, S03 vanishes):
   the trend's classes and S01's growth rate against the truth (0.30 per 30 days).
+* **confirm** — the confirmation rule (``alarm_min_views``): the same detections fused
+  with one view enough for an alarm (the rule before) and with two (the default), on
+  three-epoch twins of both dams that no test uses: recall, false alarms, alarms at cool
+  ground that is not seepage, and what became ``unconfirmed``.
 """
 
 from __future__ import annotations
@@ -41,14 +46,14 @@ from damwatch.damconfig import load_dam_config
 from damwatch.dataset import DamData
 from damwatch.ingest.cameras import read_cameras
 from damwatch.localise.surface import Surface
-from damwatch.params import Params, SynthParams
+from damwatch.params import Params, SynthParams, ThermalParams
 from damwatch.plots import figure, save
 from damwatch.synth.thermal import CoolPatch, ThermalConditions, render_thermal
 from damwatch.synth.twin import build_world, plan_epoch, write_twin
 from damwatch.thermal.camera import ThermalCamera
 from damwatch.thermal.criterion import detect_cold
 from damwatch.thermal.flight import pose_thermal_images
-from damwatch.thermal.fuse import anomalies_frame, detect_flight
+from damwatch.thermal.fuse import ImageSeepage, anomalies_frame, detect_image, fuse_flight
 from damwatch.thermal.place import Zones, pixel_footprints, place_regions
 from damwatch.thermal.read import read_thermal_folder
 from damwatch.transform.io import read_transform
@@ -68,7 +73,8 @@ def _truth(dam: DamData) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
-def _detect_epoch(dam: DamData, epoch: str) -> tuple[pd.DataFrame, list[dict[str, Any]], list[Any]]:
+def _detect_images(dam: DamData, epoch: str) -> tuple[list[ImageSeepage], list[Any], Zones]:
+    """Every thermal image of an epoch through the criterion and placed on the dam (not fused)."""
     ep = dam.epoch(epoch)
     folder = read_thermal_folder(ep.thermal, P.thermal)
     table = read_cameras(ep.images())
@@ -84,8 +90,16 @@ def _detect_epoch(dam: DamData, epoch: str) -> tuple[pd.DataFrame, list[dict[str
         ep.scan_ply, cell_m=P.localise.surface_cell_m, fill_distance_m=P.localise.surface_fill_distance_m
     )
     zones = Zones.from_config(load_dam_config(dam.dam_config))
-    flight = detect_flight(posed.views, surface, P.thermal, zones)
-    return anomalies_frame(flight.anomalies), flight.per_image, posed.views
+    images = [detect_image(v, surface, P.thermal, zones) for v in posed.views]
+    return images, posed.views, zones
+
+
+def _detect_epoch(
+    dam: DamData, epoch: str, thermal: ThermalParams = P.thermal
+) -> tuple[pd.DataFrame, list[dict[str, Any]], list[Any]]:
+    images, views, zones = _detect_images(dam, epoch)
+    flight = fuse_flight(images, thermal, zones)
+    return anomalies_frame(flight.anomalies), flight.per_image, views
 
 
 def _seen(p: pd.Series, views: list[Any]) -> bool:
@@ -362,13 +376,84 @@ def series(spec: str, work: Path) -> dict[str, Any]:
     }
 
 
+def confirmation(specs: list[str], work: Path) -> dict[str, Any]:
+    """Alarms on one view (``alarm_min_views`` 1, the rule before) against two (the default).
+
+    The same detections fused both ways on three-epoch twins no test uses: recall of the
+    seen seepage patches, alarms, false alarms (not at a seeded patch) and alarms at cool
+    ground that is not seepage, per rule; what the second rule made ``unconfirmed``.
+    """
+    rules = {"one_view": 1, "two_views": 2}
+    per_series: dict[str, Any] = {}
+    for spec in specs:
+        dam_name, seed = spec.split(":")
+        sp = SynthParams(seed=int(seed), dam=dam_name, epochs=3)
+        root = work / f"confirm_{dam_name}_{seed}"
+        write_twin(root, sp)
+        dam, world, truth = DamData(root), build_world(sp), _truth(DamData(root))
+        epochs: dict[str, Any] = {}
+        for epoch in dam.epoch_ids():
+            images, views, zones = _detect_images(dam, epoch)
+            epochs[epoch] = {}
+            for name, k in rules.items():
+                fused = fuse_flight(images, P.thermal.model_copy(update={"alarm_min_views": k}), zones)
+                an = anomalies_frame(fused.anomalies)
+                score = _score_flight(an, truth, views, epoch, world.scene.surface_height)
+                unconfirmed = an[an["status"] == "unconfirmed"]
+                epochs[epoch][name] = {
+                    key: score[key]
+                    for key in ("seen", "found_of_seen", "alarms", "true_alarms", "alarms_at_not_seepage")
+                } | {
+                    "false_alarms": len(score["false_alarms"]),
+                    "false_alarm_list": score["false_alarms"],
+                    "unconfirmed": len(unconfirmed),
+                    "unconfirmed_list": unconfirmed[
+                        ["id", "X", "Y", "area_m2", "dt_mean_k", "views", "covering"]
+                    ]
+                    .round(3)
+                    .to_dict("records"),
+                }
+            print(
+                spec,
+                epoch,
+                {
+                    n: {k: v for k, v in r.items() if not k.endswith("_list")}
+                    for n, r in epochs[epoch].items()
+                },
+            )
+        per_series[spec] = epochs
+    totals: dict[str, Any] = {}
+    for name in rules:
+        rows = [e[name] for series in per_series.values() for e in series.values()]
+        seen = sum(r["seen"] for r in rows)
+        alarms = sum(r["alarms"] for r in rows)
+        totals[name] = {
+            "epochs": len(rows),
+            "seen_patches": seen,
+            "found": sum(r["found_of_seen"] for r in rows),
+            "recall_seen": sum(r["found_of_seen"] for r in rows) / seen if seen else None,
+            "alarms": alarms,
+            "false_alarms": sum(r["false_alarms"] for r in rows),
+            "precision": sum(r["true_alarms"] for r in rows) / alarms if alarms else None,
+            "alarms_at_not_seepage": {
+                kind: sum(r["alarms_at_not_seepage"][kind]["alarms"] for r in rows)
+                for kind in ("cool_spot", "damp_hollow", "wet_soil")
+            },
+            "unconfirmed": sum(r["unconfirmed"] for r in rows),
+        }
+    return {"series": specs, "rules": rules, "totals": totals, "per_series": per_series}
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", type=Path, default=Path("benchmarks/results/thermal_seepage.json"))
     ap.add_argument("--flights", default="case1:1,case1:2,case1:3,case2:1,case2:2")
     ap.add_argument("--grid-reps", type=int, default=3)
     ap.add_argument("--series", default="case1:4")
-    ap.add_argument("--skip", default="", help="comma-separated parts to skip: flights,grid,series")
+    ap.add_argument(
+        "--confirm", default="case1:31,case2:32", help="three-epoch twins for the confirmation rule"
+    )
+    ap.add_argument("--skip", default="", help="comma-separated parts to skip: flights,grid,series,confirm")
     args = ap.parse_args()
     skip = set(filter(None, args.skip.split(",")))
     doc: dict[str, Any] = {"machine": machine(), "criterion": P.thermal.model_dump(mode="json")}
@@ -384,6 +469,9 @@ def main() -> None:
             write_result(doc, args.out, default=str)
         if "series" not in skip:
             doc["series"] = series(args.series, work)
+            write_result(doc, args.out, default=str)
+        if "confirm" not in skip:
+            doc["confirmation"] = confirmation(args.confirm.split(","), work)
     write_result(doc, args.out, default=str)
 
 

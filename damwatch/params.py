@@ -740,6 +740,10 @@ class ThermalParams(_Section):
     fuse_overlap
         Two regions of one flight are one anomaly when their dam-frame polygons overlap by
         at least this share of the smaller one's area.
+    alarm_min_views
+        An anomaly on the dam is an ``alarm`` only when this many thermal images found it;
+        with fewer it is ``unconfirmed`` (one frame's glint, a wet patch's edge or a
+        misregistration cannot fake a second view). 1 alarms on every single view.
     dji_sdk
         The user's own DJI Thermal SDK (``libdirp.so``, or the folder holding it), needed
         for DJI R-JPEGs only; ``null`` falls back to the environment variable
@@ -774,6 +778,7 @@ class ThermalParams(_Section):
     ring_width_m: float = Field(2.0, gt=0.0, le=50.0)
     enclosure_sectors: int = Field(6, ge=0, le=8)
     fuse_overlap: float = Field(0.2, gt=0.0, le=1.0)
+    alarm_min_views: int = Field(2, ge=1, le=20)
     dji_sdk: str | None = None
     override_measurement: bool = False
     emissivity: float = Field(0.95, ge=0.1, le=1.0)

@@ -127,15 +127,17 @@ NAMED_QUERIES: dict[str, NamedQuery] = {
         {},
     ),
     "seepage_per_epoch": NamedQuery(
-        "seepage anomalies with an alarm per dam and epoch: count, total area, coldest dT",
+        "seepage alarms per dam and epoch: count, total area, coldest dT, views; and the "
+        "anomalies one view alone found (unconfirmed)",
         """
         SELECT dam, epoch,
-               count(*) AS anomalies,
-               sum(area_m2) AS area_m2,
-               min(dt_min_k) AS coldest_dt_k,
-               sum(views) AS views
+               count(*) FILTER (WHERE status = 'alarm') AS anomalies,
+               coalesce(sum(area_m2) FILTER (WHERE status = 'alarm'), 0.0) AS area_m2,
+               min(dt_min_k) FILTER (WHERE status = 'alarm') AS coldest_dt_k,
+               coalesce(sum(views) FILTER (WHERE status = 'alarm'), 0) AS views,
+               count(*) FILTER (WHERE status = 'unconfirmed') AS unconfirmed
         FROM seepage
-        WHERE status = 'alarm'
+        WHERE status IN ('alarm', 'unconfirmed')
         GROUP BY dam, epoch
         ORDER BY dam, epoch
         """,

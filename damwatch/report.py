@@ -34,6 +34,11 @@ MAX_THUMBNAILS = 24
 MAX_3D_POINTS = 30_000
 """Cloud points in the 3D view at most (a regular thinning of the cloud)."""
 _RULE_COLOURS = {"alarm": "#d62728", "warn": "#ff7f0e", "allowed": "#2ca02c"}
+_SEEPAGE_STYLE = {  # anomaly status → legend label, colour
+    "alarm": ("seepage (alarm)", "#1f77b4"),
+    "unconfirmed": ("cold, one view only (unconfirmed)", "#9edae5"),
+    "other": ("cold, no alarm (off the dam, excluded)", "0.6"),
+}
 _THUMB_PX = 96
 
 
@@ -146,16 +151,16 @@ def _plan(
             ax.fill(xy[:, 0], xy[:, 1], color=colour, alpha=0.12)
             ax.plot(xy[:, 0], xy[:, 1], color=colour, lw=0.8)
             ax.annotate(zone.name, xy.mean(axis=0), fontsize=7, color=colour, ha="center")
-        labelled: set[bool] = set()
+        labelled: set[str] = set()
         for feature in (seepage or {}).get("features", []):
             ring = np.array(feature["geometry"]["coordinates"][0])
-            alarm = feature["properties"].get("status") == "alarm"
-            label = "seepage (alarm)" if alarm else "cold, no alarm (off the dam, excluded)"
-            colour = "#1f77b4" if alarm else "0.6"
+            status = str(feature["properties"].get("status"))
+            kind = status if status in _SEEPAGE_STYLE else "other"
+            label, colour = _SEEPAGE_STYLE[kind]
             ax.fill(
-                ring[:, 0], ring[:, 1], color=colour, alpha=0.6, label=None if alarm in labelled else label
+                ring[:, 0], ring[:, 1], color=colour, alpha=0.6, label=None if kind in labelled else label
             )
-            labelled.add(alarm)
+            labelled.add(kind)
         if len(targets):
             people = targets[targets["kind"] == "person"]
             ax.scatter(people["X"], people["Y"], s=10, color="k", label=f"people located ({len(people)})")

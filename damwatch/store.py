@@ -156,11 +156,12 @@ TABLES: dict[str, TableSchema] = {
         ),
         TableSchema(
             "seepage",
-            1,
+            2,  # 2: status "unconfirmed" and the column "covering"
             (
                 *_str("id", "status", "zone", "images", "outline_wkt"),
                 *_f64("X", "Y", "Z", "area_m2", "dt_mean_k", "dt_min_k", "score"),
                 pa.field("views", pa.int64(), nullable=False),
+                pa.field("covering", pa.int64(), nullable=False),
                 *_f64("spread_xy_m", "spread_area_m2", "spread_dt_k"),
             ),
         ),

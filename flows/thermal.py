@@ -5,7 +5,7 @@ fitted transform + the surface model → one thermal-detect task per image (its 
 the dam; cached by content; run in threads or on Dask workers) → the regions fused into
 anomalies → the files of :class:`damwatch.dataset.ThermalOutputs`::
 
-    anomalies.csv, anomalies.geojson   one row / feature per anomaly (status alarm|outside|excluded)
+    anomalies.csv, anomalies.geojson   one row / feature per anomaly (alarm|unconfirmed|excluded|outside)
     regions.csv                        every cold region of every image, before fusion
     thermal.json                       counts, per image figures and radiometric parameters,
                                        what could not be read or posed
@@ -25,6 +25,7 @@ import numpy as np
 import pandas as pd
 from prefect import flow, unmapped
 from shapely import wkt
+from shapely.geometry import shape
 
 from damwatch import store
 from damwatch.damconfig import DamConfig, load_dam_config
@@ -62,6 +63,7 @@ def _geojson(anomalies: pd.DataFrame, epoch: str) -> dict[str, Any]:
         "dt_mean_k",
         "dt_min_k",
         "views",
+        "covering",
         "status",
         "zone",
         "spread_xy_m",
@@ -165,7 +167,11 @@ def thermal_detect_flow(
     sdk = dji_sdk_in_use(p.thermal)
     found = run_images(thermal, pairs, transform_json, surface, cfg, p.ingest, p.localise, p.thermal, sdk)
     seen = [
-        ImageSeepage([PlacedRegion.from_record(r) for r in doc["regions"]], doc["figures"])
+        ImageSeepage(
+            [PlacedRegion.from_record(r) for r in doc["regions"]],
+            doc["figures"],
+            None if doc["coverage"] is None else shape(doc["coverage"]),
+        )
         for doc in found.results
         if "figures" in doc
     ]

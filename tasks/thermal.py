@@ -15,6 +15,7 @@ from pathlib import Path
 from typing import Any
 
 from prefect import task
+from shapely.geometry import mapping
 
 from damwatch.atomic import atomic_file
 from damwatch.damconfig import DamConfig
@@ -82,9 +83,9 @@ def thermal_image_task(
     -------
     dict
         ``image``, and either ``regions`` (:meth:`damwatch.thermal.place.PlacedRegion.record`
-        each), ``figures`` (:attr:`damwatch.thermal.fuse.ImageSeepage.figures`) and
-        ``measurement`` (the image's radiometric parameters), or ``unreadable`` or
-        ``unposed`` with why.
+        each), ``figures`` (:attr:`damwatch.thermal.fuse.ImageSeepage.figures`), ``coverage``
+        (its plan coverage as GeoJSON, or ``None``) and ``measurement`` (the image's
+        radiometric parameters), or ``unreadable`` or ``unposed`` with why.
     """
     try:
         image = read_thermal(thermal, params)
@@ -115,6 +116,7 @@ def thermal_image_task(
         "image": thermal.name,
         "regions": [r.record() for r in seen.regions],
         "figures": plain_json(seen.figures),
+        "coverage": None if seen.coverage is None else mapping(seen.coverage),
         "measurement": plain_json(image.record()),
     }
 

@@ -84,12 +84,13 @@ def tables(tmp_path: Path) -> Path:
         )
     seep = _rows(
         "seepage",
-        3,
-        id=["A1", "A2", "A3"],
-        status=["alarm", "alarm", "excluded"],
-        area_m2=[4.0, 6.0, 50.0],
-        dt_min_k=[-2.5, -4.0, -9.0],
-        views=[3, 2, 5],
+        4,
+        id=["A1", "A2", "A3", "A4"],
+        status=["alarm", "alarm", "unconfirmed", "excluded"],
+        area_m2=[4.0, 6.0, 2.0, 50.0],
+        dt_min_k=[-2.5, -4.0, -6.0, -9.0],
+        views=[3, 2, 1, 5],
+        covering=[3, 2, 4, 5],
     )
     _append(root, "seepage", seep, "east", "2024-05-06")
     return root
@@ -133,6 +134,7 @@ def test_seepage_per_epoch_counts_the_alarms(tables: Path) -> None:
     assert len(got) == 1
     row = got.iloc[0]
     assert (row["anomalies"], row["area_m2"], row["coldest_dt_k"], row["views"]) == (2, 10.0, -4.0, 5)
+    assert row["unconfirmed"] == 1  # counted apart, never as an alarm
 
 
 def test_no_tables_yet_every_view_is_empty(tmp_path: Path) -> None:
@@ -327,7 +329,7 @@ def test_a_folder_just_written_is_looked_at_again(tables: Path) -> None:
         pq.write_table(rows.slice(0, 1), fh)
     os.utime(part.parent, ns=(stamp.st_atime_ns, stamp.st_mtime_ns))
     os.utime(part.parent.parent, ns=(stamp.st_atime_ns, part.parent.parent.stat().st_mtime_ns))
-    assert first == 3 and run_query(tables, "SELECT count(*) AS n FROM seepage")["n"][0] == 1
+    assert first == 4 and run_query(tables, "SELECT count(*) AS n FROM seepage")["n"][0] == 1
 
 
 def test_a_lost_or_broken_snapshot_is_made_again(tables: Path) -> None:

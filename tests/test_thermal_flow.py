@@ -20,6 +20,9 @@ from damwatch.params import Params
 
 pytestmark = pytest.mark.usefixtures("prefect_server")  # the flows and the commands use its server
 
+FIRST_COLUMNS = ["id", "X", "Y", "Z", "area_m2", "dt_mean_k", "dt_min_k", "views", "covering", "status"]
+"""The first columns of ``anomalies.csv``, in the order a user reads them."""
+
 
 @pytest.fixture(scope="module")
 def twin(three_flight_twin: Path) -> Path:
@@ -70,18 +73,10 @@ def test_detect_writes_its_files_and_table(twin: Path, detected: dict[str, Any])
     for e, res in detected["runs"].items():
         out = ThermalOutputs(detected["root"] / e)
         df = pd.read_csv(out.anomalies_csv)
-        assert list(df.columns[:9]) == [
-            "id",
-            "X",
-            "Y",
-            "Z",
-            "area_m2",
-            "dt_mean_k",
-            "dt_min_k",
-            "views",
-            "status",
-        ]
-        assert set(df["status"]) <= {"alarm", "outside", "excluded"}
+        assert list(df.columns[:10]) == FIRST_COLUMNS
+        assert set(df["status"]) <= {"alarm", "unconfirmed", "outside", "excluded"}
+        assert (df.loc[df["status"] == "alarm", "views"] >= 2).all()
+        assert (df["covering"] >= df["views"]).all()
         gj = json.loads(out.anomalies_geojson.read_text(encoding="utf-8"))
         assert [f["properties"]["id"] for f in gj["features"]] == list(df["id"])
         assert all(f["geometry"]["type"] in ("Polygon", "MultiPolygon") for f in gj["features"])
@@ -221,18 +216,9 @@ def test_cli_detect_writes_the_flows_anomalies(twin: Path, detected: dict[str, A
     for name in ("anomalies_csv", "regions_csv", "anomalies_geojson"):
         assert getattr(files, name).read_bytes() == getattr(threads, name).read_bytes(), name
     got = pd.read_csv(files.anomalies_csv)
-    assert list(got.columns[:9]) == [
-        "id",
-        "X",
-        "Y",
-        "Z",
-        "area_m2",
-        "dt_mean_k",
-        "dt_min_k",
-        "views",
-        "status",
-    ]
-    assert set(got["status"]) <= {"alarm", "outside", "excluded"} and (got["status"] == "alarm").any()
+    assert list(got.columns[:10]) == FIRST_COLUMNS
+    assert set(got["status"]) <= {"alarm", "unconfirmed", "outside", "excluded"}
+    assert (got["status"] == "alarm").any()
     flow = pd.read_csv(ThermalOutputs(detected["root"] / epoch).anomalies_csv)
     pd.testing.assert_frame_equal(got, flow)  # the command is the flow: same anomalies
     features = json.loads(files.anomalies_geojson.read_text(encoding="utf-8"))["features"]
@@ -245,17 +231,14 @@ def test_rjpegs_skipped_without_the_sdk_are_read_once_it_is_set(twin: Path, tmp_
     SDK set, on the same Prefect home, the R-JPEGs are read (not the cached skips)."""
     import shutil
 
-    from tests._flir import write_dji_rjpeg_standin
-    from tests.test_thermal_read import _FAKE_DIRP, CC
+    from tests._flir import build_fake_dirp, write_dji_rjpeg_standin
+    from tests.test_thermal_read import CC
 
     if CC is None:
         pytest.skip("no C compiler to build the stand-in SDK")
     sdk = tmp_path / "tsdk"
     sdk.mkdir()
-    (sdk / "fake_dirp.c").write_text(_FAKE_DIRP)
-    subprocess.run(
-        [CC, "-shared", "-fPIC", "-O1", "-o", str(sdk / "libdirp.so"), str(sdk / "fake_dirp.c")], check=True
-    )
+    build_fake_dirp(sdk, CC)
     dam = DamData(twin)
     epoch = tmp_path / "epoch"
     shutil.copytree(dam.epoch(dam.epoch_ids()[0]).path, epoch)

@@ -159,6 +159,45 @@ def test_disjoint_regions_or_one_image_are_not_fused() -> None:
     assert fuse_regions([], Zones(None, ()), 0.2) == []
 
 
+def test_one_view_alone_is_unconfirmed_and_the_covering_images_are_counted() -> None:
+    surface, zones = _plane(), Zones(None, ())
+    # three discs, each found in one image only, where all three images saw the ground
+    single = detect_flight(_views(60.0), surface, P, zones)
+    assert [(a.views, a.covering, a.status) for a in single.anomalies] == [(1, 3, "unconfirmed")] * 3
+    # one disc in two images: an alarm, ranked before the unconfirmed one
+    fused = detect_flight(_views(0.0), surface, P, zones)
+    assert [(a.id, a.views, a.covering, a.status) for a in fused.anomalies] == [
+        ("A01", 2, 3, "alarm"),
+        ("A02", 1, 3, "unconfirmed"),
+    ]
+    df = anomalies_frame(fused.anomalies)
+    assert df["covering"].dtype == np.int64 and list(df["status"]) == ["alarm", "unconfirmed"]
+    # alarm_min_views 1: every view alarms; 3: the two-view disc is unconfirmed too
+    assert {
+        a.status
+        for a in detect_flight(_views(60.0), surface, ThermalParams(alarm_min_views=1), zones).anomalies
+    } == {"alarm"}
+    assert {
+        a.status
+        for a in detect_flight(_views(0.0), surface, ThermalParams(alarm_min_views=3), zones).anomalies
+    } == {"unconfirmed"}
+    # off the dam stays outside whatever the views
+    off = Zones(Polygon([(100, 100), (110, 100), (110, 110)]), ())
+    assert {a.status for a in detect_flight(_views(60.0), surface, P, off).anomalies} == {"outside"}
+    # without the images' coverage, covering is the views
+    assert [a.covering for a in fuse_regions(single.regions, zones, 0.2, min_views=2)] == [1, 1, 1]
+
+
+def test_the_coverage_of_a_nadir_image_is_its_cast_rectangle() -> None:
+    gsd = 60.0 / CAM.fx
+    cov = pixel_footprints(_plane(), CAM, _nadir(5.0, -3.0, 160.0)).coverage()
+    assert cov is not None
+    assert cov.area == pytest.approx((CAM.width - 1) * (CAM.height - 1) * gsd**2, rel=0.01)
+    np.testing.assert_allclose([cov.centroid.x, cov.centroid.y], [5.0, -3.0], atol=gsd)
+    up = Pose.from_gimbal(np.array([0.0, 0.0, 160.0]), 0.0, 30.0)
+    assert pixel_footprints(_plane(), CAM, up).coverage() is None
+
+
 def test_an_image_off_the_surface_gives_nothing() -> None:
     up = Pose.from_gimbal(np.array([0.0, 0.0, 160.0]), 0.0, 30.0)  # looking at the sky
     flight = detect_flight(

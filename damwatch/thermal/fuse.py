@@ -6,22 +6,30 @@ least ``fuse_overlap`` of the smaller one's area; anomalies are the connected gr
 An anomaly's centroid is the median of its views' centroids (local X, Y, Z), its area,
 ΔT and score the medians of its views', and its outline that of the view whose area is
 the median; the spread of the estimates (standard deviation over the views of the
-plan centroid, of the area and of the mean ΔT) says how well the views agree. Its
-status is that of its centroid (:meth:`damwatch.thermal.place.Zones.status`).
+plan centroid, of the area and of the mean ΔT) says how well the views agree.
+
+Its status is that of its centroid (:meth:`damwatch.thermal.place.Zones.status`), with
+one more rule for the dam itself: an ``alarm`` rests on at least ``alarm_min_views``
+images that found it (2 by default); one seen in fewer is ``unconfirmed``, whatever its
+contrast (a single frame's glint, the edge of a broad wet area or a misplaced frame can
+fake one view, not two). ``covering`` counts the images whose plan coverage
+(:meth:`damwatch.thermal.place.Footprints.coverage`) holds the centroid: an unconfirmed
+anomaly that several images covered was missed by the others (likely not seepage); one
+that a single image covered needs another flight over the spot.
 """
 
 from __future__ import annotations
 
 import math
 import time
-from collections.abc import Iterable
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 import pandas as pd
 from numpy.typing import NDArray
-from shapely import Polygon, STRtree
+from shapely import Point, Polygon, STRtree
 from shapely.geometry import mapping
 
 from damwatch.camera import Intrinsics, Pose
@@ -29,11 +37,12 @@ from damwatch.localise.surface import Surface
 from damwatch.params import ThermalParams
 from damwatch.progress import advance
 from damwatch.thermal.criterion import detect_cold
-from damwatch.thermal.place import PlacedRegion, Status, Zones, pixel_footprints, place_regions
+from damwatch.thermal.place import PlacedRegion, Zones, pixel_footprints, place_regions
 
 __all__ = [
     "ANOMALY_COLUMNS",
     "Anomaly",
+    "AnomalyStatus",
     "FlightSeepage",
     "ImageSeepage",
     "ThermalView",
@@ -48,6 +57,11 @@ __all__ = [
 
 FloatArray = NDArray[np.float64]
 
+AnomalyStatus = Literal["alarm", "unconfirmed", "excluded", "outside"]
+"""An anomaly's status: a region's (:data:`damwatch.thermal.place.Status`) or ``unconfirmed``."""
+
+_RANK: dict[str, int] = {"alarm": 0, "unconfirmed": 1, "excluded": 2, "outside": 3}
+
 ANOMALY_COLUMNS = (
     "id",
     "X",
@@ -57,6 +71,7 @@ ANOMALY_COLUMNS = (
     "dt_mean_k",
     "dt_min_k",
     "views",
+    "covering",
     "status",
     "zone",
     "score",
@@ -77,7 +92,7 @@ class Anomaly:
     Attributes
     ----------
     id
-        ``A01``, ``A02``, … (alarms first, then by area).
+        ``A01``, ``A02``, … (alarms first, then unconfirmed, excluded, outside; by area).
     centroid_m
         Median of the views' centroids, local X, Y, Z, shape (3,), metres.
     outline
@@ -86,10 +101,14 @@ class Anomaly:
         Medians over the views (``dt_min_k``: the minimum).
     views
         Number of images it was found in.
+    covering
+        Number of images whose coverage holds the centroid (at least ``views``; ``views``
+        when the images' coverage is not known).
     images
         Their names.
     status, zone
-        As :meth:`Zones.status` of the centroid.
+        As :meth:`Zones.status` of the centroid; ``unconfirmed`` for an alarm of fewer
+        than ``min_views`` views (see the module).
     spread_xy_m, spread_area_m2, spread_dt_k
         Standard deviation over the views of the plan centroid (radial, metres), the area
         and the mean ΔT; 0 for one view.
@@ -103,8 +122,9 @@ class Anomaly:
     dt_min_k: float
     score: float
     views: int
+    covering: int
     images: tuple[str, ...]
-    status: Status
+    status: AnomalyStatus
     zone: str
     spread_xy_m: float
     spread_area_m2: float
@@ -137,11 +157,34 @@ def _groups(placed: list[PlacedRegion], overlap: float) -> list[list[int]]:
     return list(groups.values())
 
 
-def fuse_regions(placed: Iterable[PlacedRegion], zones: Zones, overlap: float) -> list[Anomaly]:
-    """Fuse one flight's placed regions into anomalies (see the module)."""
+def fuse_regions(
+    placed: Iterable[PlacedRegion],
+    zones: Zones,
+    overlap: float,
+    *,
+    min_views: int = 1,
+    coverage: Mapping[str, Polygon | None] | None = None,
+) -> list[Anomaly]:
+    """Fuse one flight's placed regions into anomalies (see the module).
+
+    Parameters
+    ----------
+    placed
+        Every image's placed regions.
+    zones
+        Footprint and exclusion zones.
+    overlap
+        Share of the smaller outline two regions must overlap by to be one anomaly.
+    min_views
+        Images an alarm must be found in; fewer make it ``unconfirmed``.
+    coverage
+        Image name → its plan coverage (local X, Y), for ``covering``; ``None``: not known.
+    """
     regions = list(placed)
     if not regions:
         return []
+    covers = [c for c in (coverage or {}).values() if c is not None]
+    tree = STRtree(covers) if covers else None
     made: list[dict[str, Any]] = []
     for members in _groups(regions, overlap):
         views = [regions[i] for i in members]
@@ -155,7 +198,14 @@ def fuse_regions(placed: Iterable[PlacedRegion], zones: Zones, overlap: float) -
             if len(views) > 1
             else 0.0
         )
+        images = tuple(sorted({v.image for v in views}))
+        covering = len(images)
+        if tree is not None:
+            covering = max(covering, len(tree.query(Point(centre[0], centre[1]), predicate="intersects")))
+        status: AnomalyStatus
         status, zone = zones.status(float(centre[0]), float(centre[1]))
+        if status == "alarm" and len(images) < min_views:
+            status = "unconfirmed"
         made.append(
             {
                 "centroid_m": centre,
@@ -164,8 +214,9 @@ def fuse_regions(placed: Iterable[PlacedRegion], zones: Zones, overlap: float) -
                 "dt_mean_k": float(np.median(dts)),
                 "dt_min_k": float(min(v.dt_min_k for v in views)),
                 "score": float(np.median([v.score for v in views])),
-                "views": len({v.image for v in views}),
-                "images": tuple(sorted({v.image for v in views})),
+                "views": len(images),
+                "covering": covering,
+                "images": images,
                 "status": status,
                 "zone": zone,
                 "spread_xy_m": spread,
@@ -173,8 +224,7 @@ def fuse_regions(placed: Iterable[PlacedRegion], zones: Zones, overlap: float) -
                 "spread_dt_k": float(np.std(dts, ddof=1)) if len(views) > 1 else 0.0,
             }
         )
-    rank = {"alarm": 0, "excluded": 1, "outside": 2}
-    made.sort(key=lambda a: (rank[a["status"]], -a["area_m2"]))
+    made.sort(key=lambda a: (_RANK[a["status"]], -a["area_m2"]))
     width = max(2, len(str(len(made))))
     return [Anomaly(id=f"A{k:0{width}d}", **a) for k, a in enumerate(made, start=1)]
 
@@ -191,6 +241,7 @@ def anomalies_frame(anomalies: Iterable[Anomaly]) -> pd.DataFrame:
             "dt_mean_k": a.dt_mean_k,
             "dt_min_k": a.dt_min_k,
             "views": a.views,
+            "covering": a.covering,
             "status": a.status,
             "zone": a.zone,
             "score": a.score,
@@ -204,6 +255,7 @@ def anomalies_frame(anomalies: Iterable[Anomaly]) -> pd.DataFrame:
     ]
     df = pd.DataFrame(rows, columns=list(ANOMALY_COLUMNS))
     df["views"] = df["views"].astype("int64")
+    df["covering"] = df["covering"].astype("int64")
     for col in (
         "X",
         "Y",
@@ -276,6 +328,7 @@ def anomalies_geojson(anomalies: Iterable[Anomaly], *, epoch: str = "") -> dict[
             "dt_mean_k": a.dt_mean_k,
             "dt_min_k": a.dt_min_k,
             "views": a.views,
+            "covering": a.covering,
             "status": a.status,
             "zone": a.zone,
             "spread_xy_m": a.spread_xy_m,
@@ -340,10 +393,14 @@ class ImageSeepage:
     figures
         ``image``, ``regions`` and ``rejected`` counts, ``gsd_m`` (``None`` when no pixel
         meets the surface), ``seconds``.
+    coverage
+        The image's plan coverage on the dam (:meth:`Footprints.coverage`), local X, Y;
+        ``None`` when no pixel meets the surface.
     """
 
     regions: list[PlacedRegion]
     figures: dict[str, Any]
+    coverage: Polygon | None = None
 
 
 def detect_image(view: ThermalView, surface: Surface, params: ThermalParams, zones: Zones) -> ImageSeepage:
@@ -371,14 +428,18 @@ def detect_image(view: ThermalView, surface: Surface, params: ThermalParams, zon
     det = detect_cold(t, params, pixel_area_m2=fp.area_m2, gsd_m=gsd, valid=valid)
     here = place_regions(view.name, det, fp, surface, view.intrinsics, view.pose, zones)
     figures = {"image": view.name, "regions": len(here), "rejected": det.rejected, "gsd_m": gsd}
-    return ImageSeepage(here, figures | {"seconds": time.perf_counter() - t0})
+    return ImageSeepage(here, figures | {"seconds": time.perf_counter() - t0}, fp.coverage())
 
 
 def fuse_flight(images: Iterable[ImageSeepage], params: ThermalParams, zones: Zones) -> FlightSeepage:
     """A flight's images fused: every image's regions into anomalies (see the module)."""
     seen = list(images)
     placed = [r for img in seen for r in img.regions]
-    return FlightSeepage(fuse_regions(placed, zones, params.fuse_overlap), placed, [i.figures for i in seen])
+    coverage = {str(i.figures["image"]): i.coverage for i in seen}
+    anomalies = fuse_regions(
+        placed, zones, params.fuse_overlap, min_views=params.alarm_min_views, coverage=coverage
+    )
+    return FlightSeepage(anomalies, placed, [i.figures for i in seen])
 
 
 def detect_flight(

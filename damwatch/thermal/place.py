@@ -58,6 +58,27 @@ class Footprints:
         a = self.area_m2[np.isfinite(self.area_m2)]
         return float(np.sqrt(np.median(a))) if a.size else float("nan")
 
+    def coverage(self, step_px: int = 8) -> Polygon | None:
+        """The image's plan outline on the surface: where the flight saw the dam in it.
+
+        The boundary of the largest block of pixels whose centre meets the surface, every
+        ``step_px``-th boundary pixel's hit (local X, Y, metres) as a polygon; ``None``
+        when no block of pixels meets it.
+        """
+        mask = np.all(np.isfinite(self.centres_m), axis=2).astype(np.uint8)
+        contours, _ = cv2.findContours(mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
+        if not contours:
+            return None
+        ring = max(contours, key=cv2.contourArea).reshape(-1, 2)[:: max(1, step_px)]
+        xy = self.centres_m[ring[:, 1], ring[:, 0], :2]
+        if len(xy) < 3:
+            return None
+        poly = shapely.make_valid(Polygon(xy))
+        if not isinstance(poly, Polygon):
+            parts = [g for g in getattr(poly, "geoms", []) if isinstance(g, Polygon)]
+            poly = max(parts, key=lambda g: g.area) if parts else None
+        return poly if poly is not None and poly.area > 0 else None
+
 
 def _cast(surface: Surface, intrinsics: Intrinsics, pose: Pose, uv: FloatArray) -> FloatArray:
     rays = pixel_rays(intrinsics, pose, uv)
