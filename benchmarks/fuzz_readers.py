@@ -43,11 +43,16 @@ and answers one JSON line each). Outcomes:
   seed's points (for text, only where the cut removed at least one whole line: a number cut
   short on the last line cannot be told from a shorter number), rows of exactly (0, 0, 0)
   appeared, a coordinate is not finite, or (LAS/LAZ) one lies outside the seed header's
-  min/max by more than 3 scale steps; (thermal) a finite temperature outside −60…500 °C, a
+  min/max by more than 3 scale steps (its own header's: a fault; only the seed's:
+  ``accepted_changed``); (thermal) a finite temperature outside −60…500 °C, a
   median outside −60…150 °C, or no finite temperature; (images) a width or height ≤ 0, a
   non-finite or out-of-range latitude/longitude, an image tensor not of shape (3, H, W);
   (GCPs) a non-finite coordinate, a latitude/longitude out of range, a pixel outside its
   image (ODM) or negative (Metashape);
+* ``accepted_changed``: (LAS/LAZ) it returned points inside the file's own header bounds
+  but outside the seed's: the mutation changed the header's offset or scale and its
+  bounds together, a file no reader can tell from a survey's true numbers (not a fault;
+  counted and listed apart);
 * ``refused``: a :class:`damwatch.errors.DamwatchError` on one line naming the file (its
   type and the internal exception it translates, if any, are counted);
   ``refused_unnamed`` where the message lacks the file's name, ``refused_multiline``
@@ -104,6 +109,7 @@ READER_GROUPS = ("clouds", "thermal", "images", "gcps")
 OUTCOMES = (
     "accepted",
     "accepted_wrong",
+    "accepted_changed",
     "refused",
     "refused_unnamed",
     "refused_multiline",
@@ -766,13 +772,20 @@ def _cloud_wrong(facts: Facts, seed: Seed, mutation: Mutation) -> str | None:
     if mutation.name in TRUNCATIONS and whole_line_cut and "n" in ref and facts["n"] >= ref["n"]:
         return f"truncated at byte {mutation.offset} but all {facts['n']} points came back"
     if seed.las_bounds is not None and facts["n"]:
-        mins, maxs, scales = (np.asarray(v) for v in seed.las_bounds)
-        tol = BOUNDS_STEPS * scales + 1e-9 * np.abs(maxs)
         lo, hi = np.asarray(facts["mins"]), np.asarray(facts["maxs"])
-        if np.any(lo < mins - tol) or np.any(hi > maxs + tol):
-            seed_box = f"{mins.tolist()}…{maxs.tolist()}"
-            return f"coordinates {lo.tolist()}…{hi.tolist()} outside the seed header's {seed_box}"
+        for whose, bounds in (("its own", facts["header_bounds"]), ("the seed", seed.las_bounds)):
+            mins, maxs, scales = (np.asarray(v) for v in bounds)
+            tol = BOUNDS_STEPS * np.abs(scales) + 1e-9 * np.abs(maxs)
+            if np.any(lo < mins - tol) or np.any(hi > maxs + tol):
+                box = f"{mins.tolist()}…{maxs.tolist()}"
+                return f"coordinates {lo.tolist()}…{hi.tolist()} outside {whose} header's {box}"
     return None
+
+
+CHANGED = "outside the seed header's"
+"""Marks an accepted LAS/LAZ whose points lie inside its own header's bounds but not the
+seed's: a header whose offset or scale and bounds the mutation changed together, which
+no reader can tell from a survey's true numbers (``accepted_changed``, not a fault)."""
 
 
 def _thermal_wrong(facts: Facts) -> str | None:
@@ -841,12 +854,17 @@ def _refused_outcome(result: dict[str, Any], case_path: Path) -> tuple[str, str]
     return "refused", text[:200]
 
 
+def _accepted_outcome(why: str | None) -> tuple[str, str]:
+    if why is None:
+        return "accepted", ""
+    return ("accepted_changed" if CHANGED in why else "accepted_wrong"), why
+
+
 def classify(result: dict[str, Any], seed: Seed, mutation: Mutation, case_path: Path) -> tuple[str, str]:
     """The outcome of one case (:data:`OUTCOMES`) and its message, from the worker's answer."""
     status = result["status"]
     if status == "ok":
-        why = accepted_wrong(result["facts"], seed, mutation)
-        return ("accepted", "") if why is None else ("accepted_wrong", why)
+        return _accepted_outcome(accepted_wrong(result["facts"], seed, mutation))
     if status == "refused":
         return _refused_outcome(result, case_path)
     if status == "memory":
@@ -874,13 +892,19 @@ def _cloud_facts(path: Path) -> Facts:
     pts = read_cloud(path).points_m
     finite = np.all(np.isfinite(pts), axis=1)
     good = pts[finite]
-    return {
+    facts: Facts = {
         "n": len(pts),
         "nonfinite": int((~finite).sum()),
         "zero_rows": int(np.all(pts == 0.0, axis=1).sum()),
         "mins": good.min(axis=0).tolist() if len(good) else [],
         "maxs": good.max(axis=0).tolist() if len(good) else [],
     }
+    if path.suffix.lower() in (".las", ".laz"):  # the bounds this file's own header states
+        from damwatch.compare.las import read_las_header
+
+        head = read_las_header(path)
+        facts["header_bounds"] = [list(head.mins), list(head.maxs), list(head.scales)]
+    return facts
 
 
 def _thermal_facts(path: Path) -> Facts:
@@ -1256,7 +1280,7 @@ def final_line(t: dict[str, int]) -> str:
     )
     return line + (
         f" (also {t['refused_unnamed']} refused-unnamed, {t['refused_multiline']} refused-multiline, "
-        f"{t['memory']} memory)"
+        f"{t['memory']} memory, {t['accepted_changed']} accepted with a consistently changed LAS header)"
     )
 
 

@@ -80,8 +80,14 @@ def test_las_bounds_oracle(fr: ModuleType, tmp_path: Path) -> None:
     seed = _seed(fr, path, las_bounds=([500_000.0] * 3, [500_019.0] * 3, [0.001] * 3))
     seed.kind = "las"
     flip = fr.Mutation("flip_bytes", 300)
-    assert fr.classify(_ok(20, maxs=[500_019.002] * 3), seed, flip, path)[0] == "accepted"
-    assert fr.classify(_ok(20, maxs=[500_019.01] * 3), seed, flip, path)[0] == "accepted_wrong"
+    own = [[500_000.0] * 3, [500_019.0] * 3, [0.001] * 3]  # the case file's header, as the seed's
+    assert fr.classify(_ok(20, maxs=[500_019.002] * 3, header_bounds=own), seed, flip, path)[0] == "accepted"
+    wrong = fr.classify(_ok(20, maxs=[500_019.01] * 3, header_bounds=own), seed, flip, path)
+    assert wrong[0] == "accepted_wrong" and "outside its own header's" in wrong[1]
+    # the mutation widened the file's own bounds with its offset: inside them, outside the seed's
+    widened = [[500_000.0] * 3, [500_020.0] * 3, [0.001] * 3]
+    changed = fr.classify(_ok(20, maxs=[500_019.5] * 3, header_bounds=widened), seed, flip, path)
+    assert changed[0] == "accepted_changed" and "outside the seed header's" in changed[1]
 
 
 def test_refusals_crashes_and_hangs(fr: ModuleType, tmp_path: Path) -> None:
