@@ -22,6 +22,7 @@ from damwatch.compare.pipeline import change_map, compare_clouds, distance_histo
 from damwatch.compare.prepare import REGIONS
 from damwatch.dataset import CompareOutputs
 from damwatch.params import CompareParams
+from tasks.caching import value_hash
 from tasks.retry import RETRY_TRANSIENT
 
 __all__ = ["change_task", "cloud_compare_task", "compare_producer", "compare_rows", "save_compare_rows_task"]
@@ -30,8 +31,17 @@ Polygon = list[tuple[float, float]]
 
 
 def compare_producer(document: dict[str, Any]) -> str:
-    """Short hash of what made a comparison (inputs and settings): the rows' producer id."""
-    core = {k: document.get(k) for k in ("cloud", "scan", "first", "second", "settings")}
+    """Short hash of what made a comparison: the rows' producer id.
+
+    The input clouds by their names and contents (:func:`tasks.caching.value_hash`; not by
+    the folders they lie in: the same inspection written to another results folder makes
+    the same rows) and the settings.
+    """
+    core = {
+        k: value_hash(Path(v)) if Path(v).is_file() else v
+        for k in ("cloud", "scan", "first", "second")
+        if (v := document.get(k)) is not None
+    } | {"settings": document.get("settings")}
     return hashlib.sha256(json.dumps(core, sort_keys=True, default=str).encode()).hexdigest()[:16]
 
 

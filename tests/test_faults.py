@@ -1,5 +1,5 @@
 """Faults: a writer killed with SIGKILL in the middle of a parquet append, writers appending
-to one table at once, an inspection killed half-way and run again.
+to one table at once (``damwatch run`` killed at three stages: tests/test_flow_inspect.py).
 
 The writers are real processes (``python -c``), killed at a random moment; the checks are
 on what is left: every part readable and whole, every acknowledged row there, nothing
@@ -8,8 +8,6 @@ lost or doubled, the query snapshots (:mod:`damwatch.query`) in step with the pa
 
 from __future__ import annotations
 
-import json
-import os
 import random
 import signal
 import subprocess
@@ -21,7 +19,6 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pyarrow.parquet as pq
-import pytest
 
 from damwatch import store
 from damwatch.query import run_query
@@ -176,57 +173,3 @@ def test_concurrent_writers_lose_and_double_nothing(tmp_path: Path) -> None:
         # the query snapshot, refreshed while they wrote, has caught up with every part
         total = run_query(root, f"SELECT count(*) AS n, count(DISTINCT producer) AS p FROM {TABLE}")
         assert (total["n"][0], total["p"][0]) == (len(frame), writers + 1)
-
-
-_INSPECT = textwrap.dedent(
-    """
-    import json, sys
-    from pathlib import Path
-    from flows.inspect import inspect_flow
-    summary = inspect_flow(Path(sys.argv[1]), sys.argv[2], Path(sys.argv[3]))
-    print(json.dumps(summary["stages"]))
-    """
-)
-
-
-@pytest.mark.flow
-@pytest.mark.usefixtures("prefect_server")
-def test_an_inspection_killed_after_sfm_recomputes_only_the_rest(tiny_twin: Path, tmp_path: Path) -> None:
-    """Killed once its SfM stage is done, the inspection run again takes the SfM from the
-    cache and runs the later stages (the session's Prefect server and result storage)."""
-    from prefect.settings import PREFECT_API_URL
-
-    from damwatch.damconfig import load_dam_config
-    from damwatch.dataset import DamData, InspectionOutputs
-    from flows.inspect import inspect_flow
-
-    data = DamData(tiny_twin)
-    epoch = data.epoch_ids()[0]
-    results = tmp_path / "results"
-    run = InspectionOutputs(results, load_dam_config(data.dam_config).name).epoch(epoch)
-    env = os.environ | {"PREFECT_API_URL": str(PREFECT_API_URL.value())}
-    proc = subprocess.Popen(
-        [sys.executable, "-c", _INSPECT, str(data.dam_config), epoch, str(results)],
-        env=env,
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.DEVNULL,
-    )
-    deadline = time.monotonic() + 540
-    while not run.sfm.transform.is_file():  # written as the SfM stage's last file
-        assert proc.poll() is None, "the inspection ended before its SfM stage finished"
-        assert time.monotonic() < deadline, "no SfM result in 9 minutes"
-        time.sleep(0.2)
-    proc.send_signal(signal.SIGKILL)
-    proc.wait(timeout=60)
-    assert not run.summary.is_file(), "the inspection finished before it was killed"
-    transform = run.sfm.transform.read_bytes()
-
-    summary = inspect_flow(data.dam_config, epoch, results)
-    stages = summary["stages"]
-    assert stages["sfm"]["status"] == "done" and stages["sfm"]["cached"] is True
-    assert run.sfm.transform.read_bytes() == transform  # the finished stage's output, unchanged
-    for later in ("localise", "thermal", "compare", "trend", "report"):
-        assert stages[later]["status"] == "done", (later, stages[later])
-    assert json.loads(run.summary.read_text()) == summary
-    rows = store.read(results / "tables", "targets")
-    assert len(rows) == stages["localise"]["targets"]  # one part of them, not two

@@ -7,6 +7,7 @@ import json
 import os
 import re
 import shutil
+import signal
 import subprocess
 import sys
 import time
@@ -14,6 +15,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 import httpx
+import pandas as pd
 import pytest
 
 from damwatch import store
@@ -44,7 +46,9 @@ def inspected(tiny_twin: Path, tmp_path_factory: pytest.TempPathFactory) -> tupl
     from flows.inspect import inspect_flow
 
     results = tmp_path_factory.mktemp("results")
-    return results, inspect_flow(DamData(tiny_twin).dam_config, EPOCH, results)
+    summary = inspect_flow(DamData(tiny_twin).dam_config, EPOCH, results)
+    shutil.copytree(results / "tables", results.parent / f"{results.name}-clean-tables")  # as first written
+    return results, summary
 
 
 def test_every_stage_runs_and_the_tables_hold_the_flight(tiny_twin: Path, inspected: tuple) -> None:  # type: ignore[type-arg]
@@ -107,6 +111,95 @@ def test_every_stage_runs_and_the_tables_hold_the_flight(tiny_twin: Path, inspec
     from flows.inspect import pending_epochs
 
     assert pending_epochs(DamData(tiny_twin).dam_config, results) == []
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except OSError:
+        return False
+    return state != "Z"  # a zombie has ended
+
+
+def _dam_folder(twin: Path, folder: Path) -> Path:
+    """A folder of dam files holding the twin's, unscheduled, its data named (and its GCP
+    file beside it: a dam file's own files lie in its folder)."""
+    folder.mkdir()
+    config = DamData(twin).dam_config
+    text = config.read_text()
+    unscheduled = "".join(line for line in text.splitlines(keepends=True) if not line.startswith("schedule:"))
+    (folder / "twin.yaml").write_text(unscheduled + f"\ndata: {twin}\n")
+    gcps = load_dam_config(config).gcp_file  # resolved: inside the twin's folder
+    if gcps is not None:
+        shutil.copy(gcps, folder / gcps.name)
+    return folder
+
+
+def test_damwatch_run_killed_at_three_stages_then_run_again(
+    tiny_twin: Path, inspected: tuple, tmp_path: Path
+) -> None:  # type: ignore[type-arg]
+    """`damwatch run` with its own temporary Prefect server (an empty home, as a new user
+    has), killed with SIGKILL once its SfM, its localisation and its thermal stage have
+    written their outputs, then run to the end: no server left running, no temporary file
+    left, the tables as the uninterrupted run wrote them. The runs share this session's
+    task results (the stages are cache hits), so a kill lands while outputs are written."""
+    results, _ = inspected
+    clean = results.parent / f"{results.name}-clean-tables"
+    name = load_dam_config(DamData(tiny_twin).dam_config).name
+    dams, out = _dam_folder(tiny_twin, tmp_path / "dams"), tmp_path / "results"
+    run = InspectionOutputs(out, name).epoch(EPOCH)
+    home = tmp_path / "home"
+    env = {k: v for k, v in os.environ.items() if not k.startswith("PREFECT_API")} | {
+        "PREFECT_HOME": str(home),
+        "PREFECT_RESULTS_LOCAL_STORAGE_PATH": str(Path(os.environ["PREFECT_HOME"]) / "storage"),
+    }
+    cmd = [
+        sys.executable,
+        "-m",
+        "flows.cli",
+        "run",
+        "--dam",
+        name,
+        "--dams",
+        str(dams),
+        "--results",
+        str(out),
+    ]
+    records, servers = home / "damwatch-servers", set()
+    for stage, last_file in (
+        ("sfm", run.sfm.transform),
+        ("localise", run.localise.summary),
+        ("thermal", run.thermal.summary),
+    ):
+        proc = subprocess.Popen(
+            cmd, env=env, cwd=tmp_path, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL
+        )
+        deadline = time.monotonic() + 300
+        while not last_file.is_file():
+            assert proc.poll() is None, f"the run ended before its {stage} stage was done"
+            assert time.monotonic() < deadline, f"no {stage} result in 5 minutes"
+            time.sleep(0.02)
+        proc.send_signal(signal.SIGKILL)
+        proc.wait(timeout=60)
+        assert not run.summary.is_file(), f"the run finished before it was killed after its {stage} stage"
+        servers |= {int(json.loads(r.read_text())["server_pid"]) for r in records.glob("*.json")}
+
+    last = subprocess.run(
+        cmd, env=env, cwd=tmp_path, capture_output=True, text=True, timeout=600, check=False
+    )
+    assert last.returncode == 0, last.stdout + last.stderr
+    assert json.loads(run.summary.read_text())["status"] == "complete"
+    # each killed run's server was ended by the next run, and the last run ended its own
+    assert len(servers) == 3 and not [pid for pid in servers if _alive(pid)]
+    assert list(records.glob("*.json")) == []
+    assert [p for p in out.rglob("*") if p.name.endswith(".tmp")] == []
+    for table in sorted(store.TABLES):
+        got, want = store.read(out / "tables", table), store.read(clean, table)
+        assert len(got) == len(want), (table, len(got), len(want))
+        if len(want):
+            got, want = (f.sort_values(list(f.columns)).reset_index(drop=True) for f in (got, want))
+            pd.testing.assert_frame_equal(got, want, check_exact=False, atol=1e-9)
 
 
 def test_an_inspection_on_record_is_not_run_again_until_something_changes(
@@ -216,12 +309,9 @@ def test_the_run_and_serve_commands(tiny_twin: Path, inspected: tuple, tmp_path:
     from flows.inspect import dam_deployments
 
     results, _ = inspected
-    dams = tmp_path / "dams"
-    dams.mkdir()
+    dams = _dam_folder(tiny_twin, tmp_path / "dams")
     text = DamData(tiny_twin).dam_config.read_text()
     name = load_dam_config(DamData(tiny_twin).dam_config).name
-    unscheduled = "".join(line for line in text.splitlines(keepends=True) if not line.startswith("schedule:"))
-    (dams / "twin.yaml").write_text(unscheduled + f"\ndata: {tiny_twin}\n")
     (dams / "west.yaml").write_text(text.replace(f"name: {name}", "name: west"))  # its schedule kept
     done = _cli("run", "--dam", name, "--dams", str(dams), "--results", str(results), cwd=tmp_path)
     assert done.returncode == 0 and "every flight is inspected already" in done.stdout, done.stderr
@@ -341,6 +431,12 @@ def test_a_served_deployment_runs_on_a_real_prefect_server(
 
         state = _wait_for(finished, "the flow run", 600, served)
         assert isinstance(state, dict) and state["type"] == "COMPLETED", (tmp_path / "serve.log").read_text()
+        # SIGTERM (a service manager's stop) ends `damwatch serve` within 10 s
+        t0 = time.monotonic()
+        served.send_signal(signal.SIGTERM)
+        code = served.wait(timeout=30)
+        stopped_s = time.monotonic() - t0
+        assert stopped_s < 10.0 and code in (0, 128 + signal.SIGTERM, -signal.SIGTERM), (code, stopped_s)
     finally:
         for p in (served, server):
             if p is not None:

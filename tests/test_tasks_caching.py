@@ -329,3 +329,24 @@ def test_cached_results_are_json_and_a_planted_pickle_is_never_loaded(tmp_path: 
     assert (fourth["cached"], fifth["cached"], sixth["cached"]) == (False, False, True)
     assert fifth["document"] == sixth["document"] == first["document"]
     assert json.loads((storage_folder() / mine[0]).read_bytes())["metadata"]["serializer"]
+
+
+def test_a_comparison_s_producer_follows_the_clouds_contents_not_their_folder(tmp_path: Path) -> None:
+    from tasks.compare import compare_producer
+
+    for folder in ("a", "b"):
+        (tmp_path / folder).mkdir()
+        (tmp_path / folder / "cloud.ply").write_bytes(b"ply 1")
+        (tmp_path / folder / "scan.ply").write_bytes(b"ply 2")
+
+    def doc(folder: str, **settings: float) -> dict[str, object]:
+        return {
+            "cloud": str(tmp_path / folder / "cloud.ply"),
+            "scan": str(tmp_path / folder / "scan.ply"),
+            "settings": settings or {"voxel_m": 0.1},
+        }
+
+    assert compare_producer(doc("a")) == compare_producer(doc("b"))  # another results folder
+    assert compare_producer(doc("a")) != compare_producer(doc("a", voxel_m=0.2))
+    (tmp_path / "b" / "cloud.ply").write_bytes(b"ply 3")
+    assert compare_producer(doc("a")) != compare_producer(doc("b"))  # another cloud
