@@ -53,10 +53,10 @@ typecheck: $(STAMP)
 
 pytest: $(STAMP)
 	@$(MAKE) --no-print-directory system-packages
-	$(BIN)/pytest -n 2 --dist loadfile --durations=15
+	$(BIN)/pytest -n 2 --dist loadgroup --durations=15
 
 test-fast: $(STAMP)
-	$(BIN)/pytest -n 2 --dist loadfile -m "not sfm and not flow" --durations=10
+	$(BIN)/pytest -n 2 --dist loadgroup -m "not sfm and not flow" --durations=10
 
 test: lint typecheck pytest
 

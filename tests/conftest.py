@@ -8,6 +8,7 @@ import stat
 import tempfile
 from collections.abc import Callable, Iterator
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -110,6 +111,35 @@ def three_flight_twin(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return _once_per_session(tmp_path_factory, "three-flight-twin", make)
 
 
+@pytest.fixture(scope="session")
+def tiny_inspection(
+    tiny_twin: Path, tmp_path_factory: pytest.TempPathFactory, prefect_server: None
+) -> tuple[Path, dict[str, Any], Path]:
+    """The tiny twin's first epoch inspected once per worker: ``(results, summary, pristine)``.
+
+    ``tests/test_flow_inspect.py`` re-runs the inspection into ``results`` (a flight
+    without GCPs, changed params, a failed stage); ``pristine`` is a copy of ``results``
+    as the first inspection wrote it (tables, report page), for tests that need those.
+    Both modules that use it run on one worker (:data:`SHARED_WORKER`): one inspection.
+    """
+    from damwatch.dataset import DamData
+    from flows.inspect import inspect_flow
+
+    data = DamData(tiny_twin)
+    results = tmp_path_factory.mktemp("inspected")
+    summary = inspect_flow(data.dam_config, data.epoch_ids()[0], results)
+    pristine = results.parent / f"{results.name}-pristine"
+    shutil.copytree(results, pristine)
+    return results, summary, pristine
+
+
+SHARED_WORKER = {
+    "tests/test_flow_inspect.py": "tiny-inspection",
+    "tests/test_report_browser.py": "tiny-inspection",
+}
+"""Test files that share a session fixture run on one pytest-xdist worker (one group);
+every other file is its own group (``make test``'s ``--dist loadgroup``, as ``loadfile``)."""
+
 SLOW_FIXTURES = {
     "twin": "sfm",
     "flight": "sfm",
@@ -122,7 +152,10 @@ SLOW_FIXTURES = {
 
 
 def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
-    """Mark every test that uses a slow fixture, so that ``make test-fast`` leaves it out."""
+    """Mark every test that uses a slow fixture, so that ``make test-fast`` leaves it out,
+    and put it in its file's xdist group (:data:`SHARED_WORKER`)."""
     for item in items:
         for fixture in SLOW_FIXTURES.keys() & set(getattr(item, "fixturenames", ())):
             item.add_marker(SLOW_FIXTURES[fixture])
+        path = item.nodeid.split("::", 1)[0]
+        item.add_marker(pytest.mark.xdist_group(SHARED_WORKER.get(path, path)))

@@ -42,12 +42,9 @@ def _cli(*args: str, cwd: Path, **env: str) -> subprocess.CompletedProcess[str]:
 
 
 @pytest.fixture(scope="module")
-def inspected(tiny_twin: Path, tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict]:  # type: ignore[type-arg]
-    from flows.inspect import inspect_flow
-
-    results = tmp_path_factory.mktemp("results")
-    summary = inspect_flow(DamData(tiny_twin).dam_config, EPOCH, results)
-    shutil.copytree(results / "tables", results.parent / f"{results.name}-clean-tables")  # as first written
+def inspected(tiny_inspection: tuple[Path, dict, Path]) -> tuple[Path, dict]:  # type: ignore[type-arg]
+    """The session's inspection of the tiny twin (the tests here re-run it into its folder)."""
+    results, summary, _ = tiny_inspection
     return results, summary
 
 
@@ -137,15 +134,18 @@ def _dam_folder(twin: Path, folder: Path) -> Path:
 
 
 def test_damwatch_run_killed_at_three_stages_then_run_again(
-    tiny_twin: Path, inspected: tuple, tmp_path: Path
+    tiny_twin: Path, tiny_inspection: tuple, tmp_path: Path
 ) -> None:  # type: ignore[type-arg]
-    """`damwatch run` with its own temporary Prefect server (an empty home, as a new user
-    has), killed with SIGKILL once its SfM, its localisation and its thermal stage have
-    written their outputs, then run to the end: no server left running, no temporary file
-    left, the tables as the uninterrupted run wrote them. The runs share this session's
-    task results (the stages are cache hits), so a kill lands while outputs are written."""
-    results, _ = inspected
-    clean = results.parent / f"{results.name}-clean-tables"
+    """`damwatch run` killed with SIGKILL once its SfM, its localisation and its thermal
+    stage have written their outputs, then run to the end: no server left running, no
+    temporary file left, the tables as the uninterrupted run wrote them.
+
+    The first and the last run start their own temporary Prefect server (an empty home,
+    as a new user has): the first one's is orphaned by the kill and the last run ends it;
+    the two between use the session's server (a server start each would add ~30 s, and
+    what they show is the kill). All share this session's task results (cache hits), so
+    a kill lands while outputs are written."""
+    clean = tiny_inspection[2] / "tables"  # as the uninterrupted inspection wrote them
     name = load_dam_config(DamData(tiny_twin).dam_config).name
     dams, out = _dam_folder(tiny_twin, tmp_path / "dams"), tmp_path / "results"
     run = InspectionOutputs(out, name).epoch(EPOCH)
@@ -166,14 +166,15 @@ def test_damwatch_run_killed_at_three_stages_then_run_again(
         "--results",
         str(out),
     ]
+    session = env | {"PREFECT_API_URL": os.environ["PREFECT_API_URL"]}
     records, servers = home / "damwatch-servers", set()
-    for stage, last_file in (
-        ("sfm", run.sfm.transform),
-        ("localise", run.localise.summary),
-        ("thermal", run.thermal.summary),
+    for stage, last_file, run_env in (
+        ("sfm", run.sfm.transform, env),
+        ("localise", run.localise.summary, session),
+        ("thermal", run.thermal.summary, session),
     ):
         proc = subprocess.Popen(
-            cmd, env=env, cwd=tmp_path, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL
+            cmd, env=run_env, cwd=tmp_path, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL
         )
         deadline = time.monotonic() + 300
         while not last_file.is_file():
@@ -190,8 +191,8 @@ def test_damwatch_run_killed_at_three_stages_then_run_again(
     )
     assert last.returncode == 0, last.stdout + last.stderr
     assert json.loads(run.summary.read_text())["status"] == "complete"
-    # each killed run's server was ended by the next run, and the last run ended its own
-    assert len(servers) == 3 and not [pid for pid in servers if _alive(pid)]
+    # the killed first run's server was ended by the last run, which ended its own too
+    assert len(servers) == 1 and not [pid for pid in servers if _alive(pid)]
     assert list(records.glob("*.json")) == []
     assert [p for p in out.rglob("*") if p.name.endswith(".tmp")] == []
     for table in sorted(store.TABLES):

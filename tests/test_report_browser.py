@@ -271,13 +271,14 @@ class _Headings(HTMLParser):
 
 
 @pytest.fixture(scope="module")
-def opened(tiny_twin: Path, tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
-    """The tiny twin's epoch inspected, its report page opened in Chromium."""
-    from flows.inspect import inspect_flow
-
-    results = tmp_path_factory.mktemp("results")
-    summary = inspect_flow(DamData(tiny_twin).dam_config, EPOCH, results)
-    dam = InspectionOutputs(results, load_dam_config(DamData(tiny_twin).dam_config).name)
+def opened(
+    tiny_twin: Path,
+    tiny_inspection: tuple[Path, dict[str, Any], Path],
+    tmp_path_factory: pytest.TempPathFactory,
+) -> dict[str, Any]:
+    """The session's inspection of the tiny twin, its report page (as first written) opened in Chromium."""
+    _, summary, pristine = tiny_inspection
+    dam = InspectionOutputs(pristine, load_dam_config(DamData(tiny_twin).dam_config).name)
     page = dam.report(EPOCH)
     assert summary["stages"]["report"]["status"] == "done" and page.is_file()
     return _open_page(page, tmp_path_factory.mktemp("chromium")) | {"summary": summary}
