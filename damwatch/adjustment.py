@@ -39,9 +39,9 @@ from scipy.stats import chi2, norm
 from scipy.stats import f as f_dist
 
 from damwatch.errors import DegenerateGeometryError
+from damwatch.robust import MAD_TO_SIGMA
 
 __all__ = [
-    "MAD_TO_SIGMA",
     "SimilarityFit",
     "deleted_residuals",
     "fit_similarity",
@@ -61,9 +61,6 @@ __all__ = [
 FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
 IntArray = NDArray[np.intp]
-
-MAD_TO_SIGMA = 1.482602218505602
-"""σ of a normal distribution per median absolute deviation, 1 / Φ⁻¹(3/4)."""
 
 _NO_REDUNDANCY = 1e-9  # a redundancy below this (a sum of numbers in [0, 1]) is none
 

@@ -53,11 +53,6 @@ class Gathered:
     results: list[Any]
     cached: int
 
-    @property
-    def all_cached(self) -> bool:
-        """Whether no task ran (an empty stage ran none either)."""
-        return self.cached == len(self.results)
-
 
 def gather(futures: Sequence[PrefectFuture[Any]], stage: str) -> Gathered:
     """Wait for every per-image task of ``stage``, telling the progress display as each

@@ -364,3 +364,18 @@ def test_degenerate_similarity_inputs_are_refused(src: np.ndarray, match: str) -
     with pytest.raises(DegenerateGeometryError, match=match) as info:
         fit_similarity(src, src * 2.0 + 1.0)
     assert isinstance(info.value, DamwatchError)
+
+
+def test_one_mad_to_sigma_for_every_stage() -> None:
+    """The GCP snooping, the surface's spread and the seepage criterion scale a MAD by the
+    same constant, 1 / Φ⁻¹(3/4) (two of them once used 1.4826)."""
+    from scipy.stats import norm
+
+    import damwatch.adjustment
+    import damwatch.localise.surface
+    import damwatch.thermal.criterion
+    from damwatch.robust import MAD_TO_SIGMA
+
+    assert abs(MAD_TO_SIGMA * norm.ppf(0.75) - 1.0) < 1e-15
+    for module in (damwatch.adjustment, damwatch.localise.surface, damwatch.thermal.criterion):
+        assert module.MAD_TO_SIGMA is MAD_TO_SIGMA, module.__name__

@@ -40,7 +40,6 @@ from damwatch.compare.prepare import (
     region_labels,
 )
 from damwatch.compare.stats import by_region, json_safe, summary
-from damwatch.errors import DamwatchError
 from damwatch.params import CompareParams
 
 __all__ = [
@@ -507,9 +506,3 @@ def change_map(change: EpochChange, stem: Path, *, limit_m: float, title: str = 
         if title:
             ax.set_title(title)
         return save(fig, stem)
-
-
-def require_points(cloud: Cloud) -> None:
-    """Raise where a cloud has no points (readers already refuse empty files)."""
-    if len(cloud) == 0:
-        raise DamwatchError(f"{cloud.source}: the cloud holds no points")

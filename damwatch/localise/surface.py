@@ -63,6 +63,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from damwatch.compare.io import LAS_SUFFIXES, PLY_PCD_XYZ_SUFFIXES, ply_face_count, read_points
 from damwatch.errors import ConfigError, DegenerateGeometryError, InputFileError
+from damwatch.robust import MAD_TO_SIGMA
 
 __all__ = [
     "LAS_SUFFIXES",
@@ -75,9 +76,6 @@ __all__ = [
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
 BoolArray = NDArray[np.bool_]
-
-MAD_TO_SIGMA = 1.4826
-"""σ of a normal distribution per median absolute deviation."""
 
 _SLOPE_PASSES = 2  # the second slope, from reduced medians, is much less noisy than the first
 _SLOPE_FILL_CELLS = 3  # gaps bridged (in cells) when taking the slope for the reduction

@@ -47,14 +47,12 @@ from scipy import ndimage
 from scipy.interpolate import RegularGridInterpolator
 
 from damwatch.params import ThermalParams
+from damwatch.robust import MAD_TO_SIGMA
 
-__all__ = ["MAD_TO_SIGMA", "Background", "ColdRegion", "Detection", "background", "detect_cold"]
+__all__ = ["Background", "ColdRegion", "Detection", "background", "detect_cold"]
 
 FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
-
-MAD_TO_SIGMA = 1.4826
-"""σ of a normal distribution per median absolute deviation."""
 
 _SECTORS = 8
 _MIN_SECTOR_PIXELS = 3

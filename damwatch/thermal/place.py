@@ -10,12 +10,12 @@ hits (local X, Y, Z), its outline the cast of the region's pixel-boundary contou
 
 Status: ``outside`` when the centroid lies outside the dam's footprint (``dam.yaml``
 ``footprint``), ``excluded`` when it lies in an exclusion zone (the drainage channel),
-else ``alarm``. Only ``alarm`` regions are potential seepage.
+else ``alarm``. Only ``alarm`` regions are potential seepage (and the anomaly they make
+an alarm only when enough images found it: :mod:`damwatch.thermal.fuse`).
 """
 
 from __future__ import annotations
 
-from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any, Literal
 
@@ -272,8 +272,3 @@ def place_regions(
             )
         )
     return out
-
-
-def regions_in(placed: Sequence[PlacedRegion], status: Status) -> list[PlacedRegion]:
-    """The regions of one status."""
-    return [p for p in placed if p.status == status]
