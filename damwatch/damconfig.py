@@ -75,19 +75,7 @@ class FenceZone(_Strict):
 
     @model_validator(mode="after")
     def _valid_polygon(self) -> Self:
-        from shapely import Polygon
-        from shapely.validation import explain_validity
-
-        ring = list(self.polygon)
-        if ring[0] == ring[-1]:
-            ring = ring[:-1]
-        if len(ring) < 3:
-            raise ValueError(f"zone '{self.name}': a polygon needs at least 3 distinct vertices")
-        poly = Polygon(ring)
-        if not poly.is_valid:
-            raise ValueError(f"zone '{self.name}': invalid polygon ({explain_validity(poly)})")
-        if poly.area <= 0:
-            raise ValueError(f"zone '{self.name}': the polygon has no area")
+        _check_polygon(f"zone '{self.name}'", self.polygon)
         if self.z_min_m is not None and self.z_max_m is not None and self.z_min_m >= self.z_max_m:
             raise ValueError(f"zone '{self.name}': z_min_m must be below z_max_m")
         return self
