@@ -4,7 +4,7 @@ Usage::
 
     python benchmarks/thermal_seepage.py --out benchmarks/results/thermal_seepage.json \\
         [--flights case1:1,case1:2,case1:3,case2:1,case2:2] [--grid-reps 3] [--series case1:4] \\
-        [--confirm case1:31,case2:32] [--skip flights,grid,series,confirm]
+        [--confirm case1:31,case2:32,case1:33] [--skip flights,grid,series,confirm]
 
 Parts (``params.yaml``'s ``thermal:`` criterion unchanged, nothing tuned to the twin):
 
