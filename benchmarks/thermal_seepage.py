@@ -451,7 +451,7 @@ def main() -> None:
     ap.add_argument("--grid-reps", type=int, default=3)
     ap.add_argument("--series", default="case1:4")
     ap.add_argument(
-        "--confirm", default="case1:31,case2:32", help="three-epoch twins for the confirmation rule"
+        "--confirm", default="case1:31,case2:32,case1:33", help="three-epoch twins for the confirmation rule"
     )
     ap.add_argument("--skip", default="", help="comma-separated parts to skip: flights,grid,series,confirm")
     args = ap.parse_args()
