@@ -170,7 +170,7 @@ def thermal_detect_flow(
         ImageSeepage(
             [PlacedRegion.from_record(r) for r in doc["regions"]],
             doc["figures"],
-            None if doc["coverage"] is None else shape(doc["coverage"]),
+            None if doc.get("coverage") is None else shape(doc["coverage"]),
         )
         for doc in found.results
         if "figures" in doc
