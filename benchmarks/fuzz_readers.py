@@ -772,20 +772,29 @@ def _cloud_wrong(facts: Facts, seed: Seed, mutation: Mutation) -> str | None:
     if mutation.name in TRUNCATIONS and whole_line_cut and "n" in ref and facts["n"] >= ref["n"]:
         return f"truncated at byte {mutation.offset} but all {facts['n']} points came back"
     if seed.las_bounds is not None and facts["n"]:
-        lo, hi = np.asarray(facts["mins"]), np.asarray(facts["maxs"])
-        for whose, bounds in (("its own", facts["header_bounds"]), ("the seed", seed.las_bounds)):
-            mins, maxs, scales = (np.asarray(v) for v in bounds)
-            tol = BOUNDS_STEPS * np.abs(scales) + 1e-9 * np.abs(maxs)
-            if np.any(lo < mins - tol) or np.any(hi > maxs + tol):
-                box = f"{mins.tolist()}…{maxs.tolist()}"
-                return f"coordinates {lo.tolist()}…{hi.tolist()} outside {whose} header's {box}"
+        return _outside(facts, facts["header_bounds"], "its own")
     return None
 
 
-CHANGED = "outside the seed header's"
-"""Marks an accepted LAS/LAZ whose points lie inside its own header's bounds but not the
-seed's: a header whose offset or scale and bounds the mutation changed together, which
-no reader can tell from a survey's true numbers (``accepted_changed``, not a fault)."""
+def _outside(facts: Facts, bounds: Any, whose: str) -> str | None:
+    """Where an accepted LAS/LAZ's points lie beyond ``bounds`` (mins, maxs, scales) by more
+    than :data:`BOUNDS_STEPS` scale steps, or None."""
+    lo, hi = np.asarray(facts["mins"]), np.asarray(facts["maxs"])
+    mins, maxs, scales = (np.asarray(v) for v in bounds)
+    tol = BOUNDS_STEPS * np.abs(scales) + 1e-9 * np.abs(maxs)
+    if np.any(lo < mins - tol) or np.any(hi > maxs + tol):
+        box = f"{mins.tolist()}…{maxs.tolist()}"
+        return f"coordinates {lo.tolist()}…{hi.tolist()} outside {whose} header's {box}"
+    return None
+
+
+def _las_changed(facts: Facts, seed: Seed) -> str | None:
+    """An accepted LAS/LAZ whose points lie inside its own header's bounds but not the
+    seed's: the mutation changed the header's offset or scale and its bounds together,
+    which no reader can tell from a survey's true numbers (``accepted_changed``)."""
+    if seed.las_bounds is None or not facts["n"]:
+        return None
+    return _outside(facts, seed.las_bounds, "the seed")
 
 
 def _thermal_wrong(facts: Facts) -> str | None:
@@ -854,17 +863,19 @@ def _refused_outcome(result: dict[str, Any], case_path: Path) -> tuple[str, str]
     return "refused", text[:200]
 
 
-def _accepted_outcome(why: str | None) -> tuple[str, str]:
-    if why is None:
-        return "accepted", ""
-    return ("accepted_changed" if CHANGED in why else "accepted_wrong"), why
+def _accepted_outcome(facts: Facts, seed: Seed, mutation: Mutation) -> tuple[str, str]:
+    if (why := accepted_wrong(facts, seed, mutation)) is not None:
+        return "accepted_wrong", why
+    if (why := _las_changed(facts, seed)) is not None:
+        return "accepted_changed", why
+    return "accepted", ""
 
 
 def classify(result: dict[str, Any], seed: Seed, mutation: Mutation, case_path: Path) -> tuple[str, str]:
     """The outcome of one case (:data:`OUTCOMES`) and its message, from the worker's answer."""
     status = result["status"]
     if status == "ok":
-        return _accepted_outcome(accepted_wrong(result["facts"], seed, mutation))
+        return _accepted_outcome(result["facts"], seed, mutation)
     if status == "refused":
         return _refused_outcome(result, case_path)
     if status == "memory":

@@ -46,7 +46,7 @@ from damwatch.damconfig import load_dam_config
 from damwatch.dataset import DamData
 from damwatch.ingest.cameras import read_cameras
 from damwatch.localise.surface import Surface
-from damwatch.params import Params, SynthParams, ThermalParams
+from damwatch.params import Params, SynthParams
 from damwatch.plots import figure, save
 from damwatch.synth.thermal import CoolPatch, ThermalConditions, render_thermal
 from damwatch.synth.twin import build_world, plan_epoch, write_twin
@@ -94,11 +94,10 @@ def _detect_images(dam: DamData, epoch: str) -> tuple[list[ImageSeepage], list[A
     return images, posed.views, zones
 
 
-def _detect_epoch(
-    dam: DamData, epoch: str, thermal: ThermalParams = P.thermal
-) -> tuple[pd.DataFrame, list[dict[str, Any]], list[Any]]:
+def _detect_epoch(dam: DamData, epoch: str) -> tuple[pd.DataFrame, list[dict[str, Any]], list[Any]]:
+    """:func:`_detect_images` fused with ``params.yaml``'s rule."""
     images, views, zones = _detect_images(dam, epoch)
-    flight = fuse_flight(images, thermal, zones)
+    flight = fuse_flight(images, P.thermal, zones)
     return anomalies_frame(flight.anomalies), flight.per_image, views
 
 

@@ -19,7 +19,7 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import Any, BinaryIO
 
-__all__ = ["atomic_file", "remove_stale_temporaries", "write_json_atomic"]
+__all__ = ["atomic_file", "pid_running", "remove_stale_temporaries", "write_json_atomic"]
 
 _TEMPORARY = re.compile(r"^\..+\.pid(\d+)\.[^.]+\.tmp$")
 
@@ -37,7 +37,7 @@ def remove_stale_temporaries(folder: str | Path) -> list[Path]:
         return removed
     for entry in entries:
         m = _TEMPORARY.match(entry.name)
-        if m is None or _running(int(m.group(1))):
+        if m is None or pid_running(int(m.group(1))):
             continue
         try:
             os.unlink(entry.path)
@@ -47,7 +47,8 @@ def remove_stale_temporaries(folder: str | Path) -> list[Path]:
     return removed
 
 
-def _running(pid: int) -> bool:
+def pid_running(pid: int) -> bool:
+    """Whether a process ``pid`` exists (another user's counts; a zombie too)."""
     try:
         os.kill(pid, 0)
     except (ProcessLookupError, OverflowError):  # gone, or a number no pid can be

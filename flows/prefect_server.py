@@ -23,7 +23,6 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import json
-import logging
 import os
 import signal
 import threading
@@ -33,6 +32,7 @@ from contextlib import contextmanager
 from pathlib import Path
 from types import FrameType
 
+from damwatch.atomic import pid_running
 from damwatch.errors import DamwatchError
 
 __all__ = ["STARTUP_TIMEOUT_S", "configure_prefect", "end_orphaned_servers", "prefect_home", "prefect_server"]
@@ -175,9 +175,9 @@ def end_orphaned_servers(records: Path) -> list[int]:
         except (OSError, ValueError, KeyError, TypeError):
             path.unlink(missing_ok=True)
             continue
-        if _alive(owner) and owner != os.getpid():
+        if pid_running(owner) and owner != os.getpid():
             continue
-        if _alive(server) and _is_prefect_server(server):
+        if pid_running(server) and _is_prefect_server(server):
             _end(server)
             ended.append(server)
         path.unlink(missing_ok=True)
@@ -194,16 +194,6 @@ def _record_server(records: Path, process: object) -> Path | None:
     return path
 
 
-def _alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:  # someone else's process
-        return True
-    return True
-
-
 def _is_prefect_server(pid: int) -> bool:
     """Whether a pid is still a Prefect server (``uvicorn … prefect.server.api.server``)."""
     try:
@@ -217,9 +207,9 @@ def _end(pid: int, wait_s: float = 5.0) -> None:
     with contextlib.suppress(ProcessLookupError):
         os.kill(pid, signal.SIGTERM)
     deadline = time.monotonic() + wait_s
-    while time.monotonic() < deadline and _alive(pid) and _is_prefect_server(pid):
+    while time.monotonic() < deadline and pid_running(pid) and _is_prefect_server(pid):
         time.sleep(0.1)
-    if _alive(pid) and _is_prefect_server(pid):
+    if pid_running(pid) and _is_prefect_server(pid):
         with contextlib.suppress(ProcessLookupError):
             os.kill(pid, signal.SIGKILL)
 
@@ -243,17 +233,11 @@ def _sigterm_as_exit() -> Iterator[None]:
 
 
 def _drain() -> None:
-    """Send the runs' queued logs and events to the server before it stops. The workers'
-    "Still processing items: N remaining..." while they drain is progress, not a warning
-    for the console (on a loaded machine it made a one-line error two lines)."""
+    """Send the runs' queued logs and events to the server before it stops (the workers'
+    "Still processing items" while they drain is kept off the console by the CLI, which
+    quiets those loggers for every run: :func:`flows.cli.main`)."""
     from prefect.events.worker import EventsWorker
     from prefect.logging.handlers import APILogWorker
 
     for worker in (APILogWorker, EventsWorker):
-        logger = logging.getLogger(worker.__name__)  # Prefect's services log under their class name
-        level = logger.level
-        logger.setLevel(logging.ERROR)
-        try:
-            worker.drain_all(timeout=10)
-        finally:
-            logger.setLevel(level)
+        worker.drain_all(timeout=10)

@@ -22,9 +22,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import pandas as pd
 from prefect import flow, unmapped
-from shapely import wkt
 from shapely.geometry import shape
 
 from damwatch import store
@@ -34,7 +32,14 @@ from damwatch.errors import ConfigError
 from damwatch.fence.geojson import write_geojson
 from damwatch.ingest.dji import list_dji_images
 from damwatch.params import IngestParams, LocaliseParams, Params, ThermalParams
-from damwatch.thermal.fuse import ANOMALY_COLUMNS, ImageSeepage, anomalies_frame, fuse_flight, regions_frame
+from damwatch.thermal.fuse import (
+    ANOMALY_COLUMNS,
+    ImageSeepage,
+    anomalies_frame,
+    anomalies_geojson,
+    fuse_flight,
+    regions_frame,
+)
 from damwatch.thermal.place import PlacedRegion, Zones
 from damwatch.thermal.read import dji_sdk_in_use, list_thermal_images
 from damwatch.transform.io import read_transform
@@ -47,36 +52,6 @@ __all__ = ["CSV_COLUMNS", "seepage_trend", "thermal_detect_flow"]
 
 CSV_COLUMNS = tuple(c for c in ANOMALY_COLUMNS if c != "outline_wkt")
 """Columns of ``anomalies.csv``: the anomaly table's but the outline (in the GeoJSON instead)."""
-
-
-def _geojson(anomalies: pd.DataFrame, epoch: str) -> dict[str, Any]:
-    from shapely.geometry import mapping
-
-    from damwatch.fence.geojson import CRS_NOTE, json_safe
-
-    props = (
-        "id",
-        "X",
-        "Y",
-        "Z",
-        "area_m2",
-        "dt_mean_k",
-        "dt_min_k",
-        "views",
-        "covering",
-        "status",
-        "zone",
-        "spread_xy_m",
-    )
-    features = [
-        {
-            "type": "Feature",
-            "properties": {"epoch": epoch} | {k: json_safe(row[k]) for k in props},
-            "geometry": mapping(wkt.loads(row["outline_wkt"])),
-        }
-        for _, row in anomalies.iterrows()
-    ]
-    return {"type": "FeatureCollection", "crs_note": CRS_NOTE, "features": features}
 
 
 def _status(images: int, unreadable: int) -> str:
@@ -179,7 +154,7 @@ def thermal_detect_flow(
     anomalies, regions = anomalies_frame(fused.anomalies), regions_frame(fused.regions)
     anomalies[list(CSV_COLUMNS)].to_csv(outputs.anomalies_csv, index=False)
     regions.to_csv(outputs.regions_csv, index=False)
-    write_geojson(_geojson(anomalies, flight.id), outputs.anomalies_geojson)
+    write_geojson(anomalies_geojson(fused.anomalies, epoch=flight.id), outputs.anomalies_geojson)
     producer = thermal_producer(transform_doc, p.thermal, surface)
     crs = str(transform_doc["crs"]["srs"])
     save_table_task(anomalies, tables, "seepage", dam=cfg.name, epoch=flight.id, crs=crs, producer=producer)

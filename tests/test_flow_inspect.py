@@ -24,6 +24,7 @@ from damwatch.dataset import DamData, InspectionOutputs
 from damwatch.errors import ConfigError
 from damwatch.params import Params
 from damwatch.query import named_query
+from tests._procs import alive
 
 pytestmark = [pytest.mark.flow, pytest.mark.usefixtures("prefect_server")]
 EPOCH = "2024-05-06"
@@ -110,15 +111,6 @@ def test_every_stage_runs_and_the_tables_hold_the_flight(tiny_twin: Path, inspec
     assert pending_epochs(DamData(tiny_twin).dam_config, results) == []
 
 
-def _alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
-    except OSError:
-        return False
-    return state != "Z"  # a zombie has ended
-
-
 def _dam_folder(twin: Path, folder: Path) -> Path:
     """A folder of dam files holding the twin's, unscheduled, its data named (and its GCP
     file beside it: a dam file's own files lie in its folder)."""
@@ -192,7 +184,7 @@ def test_damwatch_run_killed_at_three_stages_then_run_again(
     assert last.returncode == 0, last.stdout + last.stderr
     assert json.loads(run.summary.read_text())["status"] == "complete"
     # the killed first run's server was ended by the last run, which ended its own too
-    assert len(servers) == 1 and not [pid for pid in servers if _alive(pid)]
+    assert len(servers) == 1 and not [pid for pid in servers if alive(pid)]
     assert list(records.glob("*.json")) == []
     assert [p for p in out.rglob("*") if p.name.endswith(".tmp")] == []
     for table in sorted(store.TABLES):

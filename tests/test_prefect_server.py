@@ -15,6 +15,7 @@ from pathlib import Path
 import pytest
 
 from flows.prefect_server import end_orphaned_servers
+from tests._procs import alive
 
 # a command that holds a temporary server (an empty PREFECT_HOME, as a new user has)
 _HOLD = textwrap.dedent(
@@ -36,18 +37,6 @@ def _dead_pid() -> int:
     proc = subprocess.Popen([sys.executable, "-c", "pass"])
     proc.wait()
     return proc.pid
-
-
-def _alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    try:  # a zombie (ended, not yet reaped by its parent) counts as gone
-        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
-    except OSError:
-        return False
-    return state != "Z"
 
 
 def _record(folder: Path, server: int, owner: int) -> Path:
@@ -95,7 +84,7 @@ def test_sigterm_stops_the_server_and_sigkill_leaves_it_for_the_next_run(tmp_pat
         assert proc.stdout is not None and proc.stdout.readline().strip() == "up"
         (record,) = records.glob("*.json")
         doc = json.loads(record.read_text())
-        assert doc["owner_pid"] == proc.pid and _alive(doc["server_pid"])
+        assert doc["owner_pid"] == proc.pid and alive(doc["server_pid"])
         return proc, int(doc["server_pid"])
 
     proc, server = hold()
@@ -104,17 +93,17 @@ def test_sigterm_stops_the_server_and_sigkill_leaves_it_for_the_next_run(tmp_pat
     assert proc.wait(timeout=30) == 128 + signal.SIGTERM
     assert time.monotonic() - t0 < 15
     deadline = time.monotonic() + 10
-    while _alive(server) and time.monotonic() < deadline:
+    while alive(server) and time.monotonic() < deadline:
         time.sleep(0.1)
-    assert not _alive(server) and not list(records.glob("*.json"))
+    assert not alive(server) and not list(records.glob("*.json"))
 
     proc, server = hold()
     proc.send_signal(signal.SIGKILL)
     proc.wait(timeout=30)
-    assert _alive(server)  # orphaned: nothing ran to stop it
+    assert alive(server)  # orphaned: nothing ran to stop it
     proc, second = hold()  # the next command ends it before starting its own
     try:
-        assert not _alive(server) and second != server
+        assert not alive(server) and second != server
     finally:
         proc.send_signal(signal.SIGTERM)
         proc.wait(timeout=30)

@@ -71,13 +71,7 @@ class Footprints:
             return None
         ring = max(contours, key=cv2.contourArea).reshape(-1, 2)[:: max(1, step_px)]
         xy = self.centres_m[ring[:, 1], ring[:, 0], :2]
-        if len(xy) < 3:
-            return None
-        poly = shapely.make_valid(Polygon(xy))
-        if not isinstance(poly, Polygon):
-            parts = [g for g in getattr(poly, "geoms", []) if isinstance(g, Polygon)]
-            poly = max(parts, key=lambda g: g.area) if parts else None
-        return poly if poly is not None and poly.area > 0 else None
+        return _valid_polygon(xy) if len(xy) >= 3 else None
 
 
 def _cast(surface: Surface, intrinsics: Intrinsics, pose: Pose, uv: FloatArray) -> FloatArray:
@@ -206,16 +200,23 @@ def _outline(mask: NDArray[np.bool_], surface: Surface, intrinsics: Intrinsics, 
     uv = (ring + 0.5) / 2.0
     pts = _cast(surface, intrinsics, pose, uv)
     ok = np.all(np.isfinite(pts), axis=1)
-    if ok.sum() < 3:
-        return None
-    poly = Polygon(pts[ok, :2])
+    return _valid_polygon(pts[ok, :2]) if ok.sum() >= 3 else None
+
+
+def _valid_polygon(xy: FloatArray) -> Polygon | None:
+    """The ring ``xy`` (shape (n, 2), n ≥ 3) as a valid polygon: repaired where it crosses
+    itself (the largest part kept); ``None`` when nothing of area is left."""
+    poly = Polygon(xy)
     if not poly.is_valid:
-        poly = shapely.make_valid(poly)
-        if not isinstance(poly, Polygon):
-            parts = [g for g in getattr(poly, "geoms", []) if isinstance(g, Polygon)]
-            if not parts:
-                return None
-            poly = max(parts, key=lambda g: g.area)
+        fixed = shapely.make_valid(poly)
+        parts = (
+            [fixed]
+            if isinstance(fixed, Polygon)
+            else [g for g in getattr(fixed, "geoms", []) if isinstance(g, Polygon)]
+        )
+        if not parts:
+            return None
+        poly = max(parts, key=lambda g: g.area)
     return poly if poly.area > 0 else None
 
 

@@ -392,8 +392,8 @@ def _not_radiometric(path: Path, what: str) -> NotRadiometricError:
     )
 
 
-def _check_pixels(path: Path, what: str, pixels: float, shape: Any) -> None:
-    if pixels > MAX_THERMAL_PIXELS:
+def _check_pixels(path: Path, what: str, shape: tuple[int, ...]) -> None:
+    if math.prod(int(d) for d in shape) > MAX_THERMAL_PIXELS:
         dims = "×".join(str(int(d)) for d in shape)
         raise ThermalError(
             path,
@@ -402,19 +402,26 @@ def _check_pixels(path: Path, what: str, pixels: float, shape: Any) -> None:
         )
 
 
-def _read_tiff(path: Path, data: bytes) -> ThermalImage:
+def _tiff_page(path: Path, data: bytes, what: str) -> tuple[NDArray[Any], dict[str, Any]]:
+    """The first page of a TIFF held in ``data`` (its size checked before it is decoded) and
+    its ``Model`` and ``DateTime`` tags; ``what`` names the TIFF in the refusals."""
     try:
         with tifffile.TiffFile(io.BytesIO(data)) as tif:
             page = tif.pages.first
-            _check_pixels(path, "TIFF", float(np.prod(page.shape, dtype=np.float64)), page.shape)
+            _check_pixels(path, what, page.shape)
             arr = np.asarray(page.asarray())
             tags = {t.name: t.value for t in page.tags.values() if t.name in ("Model", "DateTime")}
     except ThermalError:
         raise
     except Exception as exc:  # tifffile raises many kinds on a damaged file
         raise ThermalError(
-            path, f"TIFF cannot be decoded ({_one_line(exc)}); the file is damaged: copy or export it again"
+            path, f"{what} cannot be decoded ({_one_line(exc)}); the file is damaged: copy or export it again"
         ) from None
+    return arr, tags
+
+
+def _read_tiff(path: Path, data: bytes) -> ThermalImage:
+    arr, tags = _tiff_page(path, data, "TIFF")
     if arr.ndim == 3 and 1 in (arr.shape[0], arr.shape[-1]):
         arr = arr.reshape(arr.shape[1:] if arr.shape[0] == 1 else arr.shape[:-1])
     if arr.dtype == np.uint8 or arr.ndim == 3:
@@ -722,22 +729,14 @@ def _flir_raw(path: Path, rec: bytes) -> NDArray[np.uint16]:
     body = rec[0x20:]
     if width == 0 or height == 0:
         raise ThermalError(path, f"FLIR raw image is {width}×{height} pixels; the file is damaged")
-    _check_pixels(path, "FLIR raw image", float(width) * height, (width, height))
+    _check_pixels(path, "FLIR raw image", (width, height))
     if body[:8] == _PNG_MAGIC:
         img = cv2.imdecode(np.frombuffer(body, np.uint8), cv2.IMREAD_UNCHANGED)
         if img is None or img.dtype != np.uint16 or img.ndim != 2:
             raise ThermalError(path, "FLIR raw PNG cannot be decoded; the file is damaged")
         raw = img.byteswap()  # FLIR writes its PNG's 16-bit words little-endian (ExifTool)
     elif body[:4] in _TIFF_MAGIC:
-        try:
-            with tifffile.TiffFile(io.BytesIO(body)) as tif:
-                page = tif.pages.first
-                _check_pixels(path, "FLIR raw TIFF", float(np.prod(page.shape, dtype=np.float64)), page.shape)
-                raw = np.asarray(page.asarray())
-        except ThermalError:
-            raise
-        except Exception as exc:  # tifffile raises many kinds on damaged data
-            raise ThermalError(path, f"FLIR raw TIFF cannot be decoded ({_one_line(exc)})") from None
+        raw, _ = _tiff_page(path, body, "FLIR raw TIFF")
     else:
         n = width * height * 2
         if len(body) < n:
