@@ -90,6 +90,7 @@ def main() -> None:
     t.add_argument("--model", default="yolov8n.yaml")
     t.add_argument("--project", default="/tmp/ultra-runs")
     t.add_argument("--name", default="yolov8n")
+    t.add_argument("--recipe", choices=["damwatch", "ultralytics"], default="damwatch")
     for name in ("predict", "latency"):
         p = sub.add_parser(name)
         p.add_argument("--weights", required=True)
@@ -108,9 +109,17 @@ def main() -> None:
 
     if a.cmd == "train":
         t0 = time.perf_counter()
+        # --recipe damwatch: damwatch's own training recipe (params.yaml detect:): SGD at
+        # lr0 0.01 decaying linearly to 1 %, one optimiser step per batch (nbs = batch),
+        # one warm-up epoch, mosaic to the end; else Ultralytics' defaults
+        same = (
+            {"optimizer": "SGD", "lr0": 0.01, "lrf": 0.01, "momentum": 0.937, "weight_decay": 0.0005,
+             "nbs": a.batch, "warmup_epochs": 1.0, "close_mosaic": 0, "seed": 0}
+            if a.recipe == "damwatch" else {}
+        )  # fmt: skip
         YOLO(a.model).train(
             data=a.data, imgsz=a.imgsz, epochs=a.epochs, batch=a.batch, pretrained=False, amp=False,
-            plots=False, device="cpu", workers=0, project=a.project, name=a.name, exist_ok=True,
+            plots=False, device="cpu", workers=0, project=a.project, name=a.name, exist_ok=True, **same,
         )  # fmt: skip
         print(f"trained in {time.perf_counter() - t0:.0f} s")
         return

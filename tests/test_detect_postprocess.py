@@ -1,5 +1,6 @@
 """Post-processing: torch NMS against a brute-force reference, letterboxing, and sliced
-inference that finds a person straddling a tile border once."""
+inference that finds a person straddling a tile border once (each tile answering for its
+own share of the frame)."""
 
 from __future__ import annotations
 
@@ -18,7 +19,7 @@ from damwatch.detect.letterbox import PAD_VALUE, letterbox
 from damwatch.detect.model import build_model
 from damwatch.detect.nms import batched_nms, nms, non_max_suppression
 from damwatch.detect.predict import ModelPredictor
-from damwatch.detect.sliced import merge_detections, sliced_predict, tile_origins, tiles
+from damwatch.detect.sliced import merge_detections, sliced_predict, tile_origins, tile_owners, tiles
 
 
 @pytest.fixture(autouse=True)
@@ -170,9 +171,61 @@ def test_a_person_straddling_a_tile_border_is_found_once() -> None:
     dets = sliced_predict(img, _blob_predictor, tile=128, overlap_ratio=0.25)
     assert len(dets) == 1
     assert dets[0, :4].tolist() == list(person)
-    # the merge is what makes it one: without it the cut piece is a second person
-    raw = sliced_predict(img, _blob_predictor, tile=128, overlap_ratio=0.25, merge_thres=1.0)
-    assert len(raw) > 1
+    # the first tile's cut piece (x 110–128, centre 119) lies in the second tile's share
+    # (from x 112, the middle of their overlap): dropped before any merge
+    origins = tiles(200, 300, 128, 0.25)
+    for x, owner in ((111.9, 0), (112.1, 1), (119.0, 1)):
+        assert tile_owners(torch.tensor([[x, 80.0]]), origins, 128, [True] * len(origins)).item() == owner
+    unmerged = sliced_predict(img, _blob_predictor, tile=128, overlap_ratio=0.25, merge_thres=1.0)
+    assert unmerged[:, :4].tolist() == [list(map(float, person))]
+    # without the shares, the four tiles that see it (two columns, two rows: three of them
+    # cut it) report four people, unless the merge joins them
+    raw = sliced_predict(
+        img, _blob_predictor, tile=128, overlap_ratio=0.25, merge_thres=1.0, own_share_only=False
+    )
+    assert len(raw) == 4
+    merged = sliced_predict(img, _blob_predictor, tile=128, overlap_ratio=0.25, own_share_only=False)
+    assert merged[:, :4].tolist() == [list(map(float, person))]
+
+
+def test_beside_a_tile_not_searched_a_tile_answers_up_to_its_own_edge() -> None:
+    person = (110, 60, 126, 100)  # centre x 118: the second tile's share when both are searched
+    img = _frame([person])
+    n = len(tiles(200, 300, 128, 0.25))
+    both = sliced_predict(img, _blob_predictor, tile=128, overlap_ratio=0.25)
+    assert both[:, :4].tolist() == [list(map(float, person))]
+    # search only the first tile of each row: it sees the person whole and answers for it
+    first_only = [k % 3 == 0 for k in range(n)]
+    alone = sliced_predict(img, _blob_predictor, tile=128, overlap_ratio=0.25, search=first_only)
+    assert alone[:, :4].tolist() == [list(map(float, person))]
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    st.integers(1, 700),
+    st.integers(1, 700),
+    st.sampled_from([64, 128, 320]),
+    st.sampled_from([0.0, 0.1, 0.2, 0.5]),
+    st.integers(0, 2**16 - 1),
+)
+def test_a_point_of_a_searched_tile_belongs_to_the_nearest_searched_tile_holding_it(
+    h: int, w: int, tile: int, overlap: float, bits: int
+) -> None:
+    h, w = max(h, tile), max(w, tile)
+    origins = tiles(h, w, tile, overlap)
+    search = [bool(bits >> (k % 16) & 1) for k in range(len(origins))]
+    points = torch.from_numpy(np.random.default_rng(bits).uniform(0, (w, h), (50, 2)))
+    owners = tile_owners(points, origins, tile, search)
+    corner = torch.tensor(origins, dtype=points.dtype)
+    holds = (((points[:, None] - corner[None]) >= 0) & ((points[:, None] - corner[None]) < tile)).all(-1)
+    holds &= torch.tensor(search)[None]
+    for p, k, row in zip(points, owners.tolist(), holds, strict=True):
+        if not row.any():
+            assert k == -1  # in no searched tile: nobody answers
+            continue
+        assert row[k]  # a searched tile that holds it …
+        dist = ((p - corner - tile / 2) ** 2).sum(-1)
+        assert dist[k] == dist[row].min()  # … the nearest of those
 
 
 def test_neighbours_in_different_tiles_stay_two_and_big_people_need_the_full_frame() -> None:

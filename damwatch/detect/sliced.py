@@ -4,6 +4,14 @@ A frame is cut into overlapping square tiles (the last tile of a row or column f
 the frame's edge), the tiles are run through the detector in batches at their own
 resolution, their detections moved to frame pixels, optionally joined by those of one
 letterboxed pass over the whole frame (for people too large for a tile), and merged.
+
+Each tile answers for its own share of the frame only (:func:`tile_owners`): a detection
+is kept from the tile whose centre is nearest to the detection's, among the searched tiles
+that hold it — between neighbours, the middle of their overlap. A person within an
+overlap is then reported by the tile that sees it whole, and the pieces of people and of
+structures cut by a tile's inner edge, which a detector takes for small person-sized
+blobs, are dropped before the merge.
+
 Merging is SAHI's: greedy by score, a detection matched to a kept one of the same class
 when their intersection over the smaller box exceeds a threshold, and then either dropped
 (``nms``) or merged into it, the kept box growing to the union (``nmm``, SAHI's default,
@@ -20,7 +28,7 @@ from torch import Tensor
 from damwatch.detect.boxes import box_iou
 from damwatch.detect.letterbox import PAD_VALUE, letterbox
 
-__all__ = ["Predictor", "merge_detections", "sliced_predict", "tile_origins", "tiles"]
+__all__ = ["Predictor", "merge_detections", "sliced_predict", "tile_origins", "tile_owners", "tiles"]
 
 Predictor = Callable[[Tensor], list[Tensor]]
 """A detector on a batch ``(N, 3, h, w)`` returning per image ``(n, 6)`` rows ``x0, y0, x1,
@@ -45,6 +53,39 @@ def tiles(height: int, width: int, tile: int, overlap_ratio: float) -> list[tupl
     """Tile origins ``(x0, y0)``, pixels, row by row, covering a ``height × width`` frame."""
     overlap = round(tile * overlap_ratio)
     return [(x, y) for y in tile_origins(height, tile, overlap) for x in tile_origins(width, tile, overlap)]
+
+
+def tile_owners(
+    centres: Tensor, origins: Sequence[tuple[int, int]], tile: int, search: Sequence[bool]
+) -> Tensor:
+    """The tile that answers for each point: of the searched tiles that hold it, the one
+    whose centre is nearest (the lowest index on a tie).
+
+    Between two neighbouring tiles that is the middle of their overlap; beside a tile not
+    searched, a searched tile answers up to its own edge.
+
+    Parameters
+    ----------
+    centres
+        ``(n, 2)`` points ``x, y``, frame pixels.
+    origins, tile
+        The tiles' top-left corners (:func:`tiles`) and side, pixels.
+    search
+        One flag per tile: the searched ones.
+
+    Returns
+    -------
+    Tensor
+        ``(n,)`` int64 indices into ``origins``; ``-1`` for a point no searched tile holds.
+    """
+    if len(centres) == 0 or len(origins) == 0:
+        return torch.full((len(centres),), -1, dtype=torch.int64)
+    corner = torch.tensor(origins, dtype=centres.dtype)  # (t, 2)
+    d = centres[:, None, :] - corner[None, :, :]  # (n, t, 2): the point in each tile's pixels
+    inside = ((d >= 0) & (d < tile)).all(-1) & torch.tensor(list(search), dtype=torch.bool)[None, :]
+    dist = ((d - tile / 2) ** 2).sum(-1).masked_fill(~inside, float("inf"))
+    owner = dist.argmin(1)
+    return torch.where(inside.any(1), owner, torch.full_like(owner, -1))
 
 
 def merge_detections(dets: Tensor, thres: float = 0.5, *, metric: str = "ios", mode: str = "nmm") -> Tensor:
@@ -108,6 +149,7 @@ def sliced_predict(
     merge_metric: str = "ios",
     merge_mode: str = "nmm",
     search: Sequence[bool] | None = None,
+    own_share_only: bool = True,
 ) -> Tensor:
     """Detections ``(k, 6)`` in frame pixels of ``image (3, H, W)`` (float, 0–1).
 
@@ -128,6 +170,9 @@ def sliced_predict(
     search
         One flag per tile of :func:`tiles` (of the padded frame): the tiles to run; ``None``:
         all (e.g. :func:`damwatch.detect.zones.tiles_to_search`).
+    own_share_only
+        Keep a tile's detection only when the tile answers for its centre
+        (:func:`tile_owners`); ``False``: every tile's detections go to the merge.
 
     Raises
     ------
@@ -140,18 +185,23 @@ def sliced_predict(
         padded[:, :h, :w] = image
         image = padded
     origins = tiles(image.shape[1], image.shape[2], tile, overlap_ratio)
-    if search is not None:
-        if len(search) != len(origins):
-            raise ValueError(f"{len(search)} search flags for the frame's {len(origins)} tiles")
-        origins = [o for o, keep in zip(origins, search, strict=True) if keep]
+    if search is not None and len(search) != len(origins):
+        raise ValueError(f"{len(search)} search flags for the frame's {len(origins)} tiles")
+    keep = list(search) if search is not None else [True] * len(origins)
+    todo = [k for k, searched in enumerate(keep) if searched]
     found: list[Tensor] = []
-    for start in range(0, len(origins), batch):
-        chunk = origins[start : start + batch]
-        crops = torch.stack([image[:, y : y + tile, x : x + tile] for x, y in chunk])
-        for (x, y), dets in zip(chunk, predictor(crops), strict=True):
-            if len(dets):
-                shift = dets.new_tensor([x, y, x, y, 0, 0])
-                found.append(dets + shift)
+    for start in range(0, len(todo), batch):
+        chunk = todo[start : start + batch]
+        crops = torch.stack([image[:, y : y + tile, x : x + tile] for x, y in (origins[k] for k in chunk)])
+        for k, in_tile in zip(chunk, predictor(crops), strict=True):
+            if len(in_tile):
+                x, y = origins[k]
+                mine = torch.ones(len(in_tile), dtype=torch.bool)
+                if own_share_only:
+                    # a box may reach past its tile: its centre is taken at the tile's edge
+                    centres = ((in_tile[:, :2] + in_tile[:, 2:4]) / 2).clamp(0.0, tile - 1e-3)
+                    mine = tile_owners(centres + in_tile.new_tensor([x, y]), origins, tile, keep) == k
+                found.append(in_tile[mine] + in_tile.new_tensor([x, y, x, y, 0, 0]))
     if full_frame:
         size = full_frame_size or tile
         boxed, lb = letterbox(image[:, :h, :w], (size, size))
