@@ -53,6 +53,11 @@ class TableSchema:
     fields: tuple[pa.Field, ...]
 
     @property
+    def columns(self) -> tuple[str, ...]:
+        """Names of the table's own columns, in order (after the key columns)."""
+        return tuple(f.name for f in self.fields)
+
+    @property
     def arrow(self) -> pa.Schema:
         """The full pyarrow schema with metadata."""
         return pa.schema(

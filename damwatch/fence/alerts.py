@@ -32,6 +32,7 @@ from damwatch.fence.zones import (
     ellipse_rings,
     error_ellipses,
 )
+from damwatch.store import TABLES
 
 __all__ = [
     "ALERT_COLUMNS",
@@ -43,24 +44,7 @@ __all__ = [
 ]
 
 #: Columns of the alerts table, in order.
-ALERT_COLUMNS: tuple[str, ...] = (
-    "dam",
-    "epoch",
-    "time",
-    "image",
-    "target_id",
-    "kind",
-    "method",
-    "zone",
-    "rule",
-    "status",
-    "X",
-    "Y",
-    "Z",
-    "ellipse_major_m",
-    "ellipse_minor_m",
-    "ellipse_azimuth_deg",
-)
+ALERT_COLUMNS: tuple[str, ...] = ("dam", "epoch", *TABLES["alerts"].columns)
 
 #: The rules that raise alerts.
 ALERT_RULES: frozenset[str] = frozenset({"warn", "alarm"})

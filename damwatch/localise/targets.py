@@ -44,6 +44,7 @@ from damwatch.localise.locate import (
 from damwatch.localise.surface import Surface
 from damwatch.params import LocaliseParams
 from damwatch.progress import advance
+from damwatch.store import TABLES
 from damwatch.transform.models import Transform
 
 __all__ = [
@@ -59,37 +60,7 @@ __all__ = [
 
 FloatArray = NDArray[np.float64]
 
-TARGET_COLUMNS: tuple[str, ...] = (
-    "dam",
-    "epoch",
-    "time",
-    "image",
-    "target_id",
-    "kind",
-    "method",
-    "X",
-    "Y",
-    "Z",
-    "cov_xx",
-    "cov_xy",
-    "cov_yy",
-    "cov_zz",
-    "cov_xz",
-    "cov_yz",
-    "ellipse_major_m",
-    "ellipse_minor_m",
-    "ellipse_azimuth_deg",
-    "X_center",
-    "Y_center",
-    "Z_center",
-    "u_px",
-    "v_px",
-    "score",
-    "range_m",
-    "camera_X",
-    "camera_Y",
-    "camera_Z",
-)
+TARGET_COLUMNS: tuple[str, ...] = ("dam", "epoch", *TABLES["targets"].columns)
 """Columns of the targets table (local metres; covariances m²; the planar error ellipse's
 semi-axes, metres, and major-axis azimuth from local +Y, degrees, at ``localise.confidence``;
 pixels in the corner convention)."""
