@@ -4,9 +4,11 @@ the same flight with the twin's true boxes.
 Usage::
 
     python benchmarks/detect_end_to_end.py --work /tmp/e2e --out benchmarks/results/detect_end_to_end.json \
-        [--profile small] [--seed 11] [--weights data/models/detector.safetensors]
+        [--profile small] [--seed 11] [--image-width 4056] [--weights data/models/detector.safetensors]
 
-A twin flight (``--profile``, a seed no test uses) is written once; its people and
+A twin flight (``--profile``, a seed no test uses; ``--image-width`` 4056 renders it at the
+H20T wide camera's own resolution, where people are as big as the real camera shows them)
+is written once (``WORK/twin-<profile>-<seed>[-<width>]``); its people and
 distractors (posts, bushes, boulders) are known. The localise flow runs twice on it with
 the twin's true transform (so that only finding people differs): once with the detector
 (``detect.predict``: sliced, the shipped model unless ``--weights``), once with the true
@@ -120,16 +122,16 @@ def main() -> None:
     ap.add_argument("--params", type=Path, default=Path("params.yaml"))
     ap.add_argument("--profile", default="small")
     ap.add_argument("--seed", type=int, default=11)
+    ap.add_argument("--image-width", type=int, default=None)
     ap.add_argument("--weights", type=Path, default=None)
     args = ap.parse_args()
     params = load_params(args.params)
-    twin = DamData(args.work / f"twin-{args.profile}-{args.seed}")
+    width = f"-{args.image_width}" if args.image_width else ""
+    twin = DamData(args.work / f"twin-{args.profile}-{args.seed}{width}")
     t0 = time.perf_counter()
     if not twin.truth.synth.is_file():
-        write_twin(
-            twin.path,
-            params.synth.model_copy(update={"profile": args.profile, "seed": args.seed, "epochs": 1}),
-        )
+        synth = {"profile": args.profile, "seed": args.seed, "epochs": 1, "image_width": args.image_width}
+        write_twin(twin.path, params.synth.model_copy(update=synth))
     render_s = time.perf_counter() - t0
     epoch = twin.epoch(twin.epoch_ids()[0])
     weights = resolve_weights(args.weights or params.detect.predict.weights)
@@ -145,7 +147,7 @@ def main() -> None:
     runs: dict[str, Any] = {}
     with prefect_server():
         for source in ("detector", "true_labels"):
-            out = LocaliseOutputs(args.work / f"localise-{source}")
+            out = LocaliseOutputs(args.work / f"localise-{source}{width}")
             t0 = time.perf_counter()
             summary = localise_flow(
                 epoch.path, twin.dam_config, truth_t, out.path, params, tables=out.tables,
@@ -178,6 +180,7 @@ def main() -> None:
         "twin": {
             "profile": args.profile,
             "seed": args.seed,
+            "image_width": args.image_width,
             "dam": params.synth.dam,
             "render_s": round(render_s, 1),
         },

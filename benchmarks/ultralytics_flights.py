@@ -3,14 +3,19 @@
 Runs in a scratch venv that has Ultralytics (never a damwatch dependency)::
 
     python3.11 -m venv /tmp/ultra && /tmp/ultra/bin/pip install torch==2.14.1 torchvision==0.29.1 ultralytics
-    /tmp/ultra/bin/python benchmarks/ultralytics_flights.py train --data data/detector/train/data.yaml \\
-        --imgsz 320 --epochs 30 --batch 16 --project /tmp/ultra-runs --name yolov8n
+    /tmp/ultra/bin/python benchmarks/ultralytics_flights.py train --train data/detector/train \\
+        --val data/detector/val --scratch /tmp/ultra-data --imgsz 320 --epochs 20 --batch 16 \\
+        --project /tmp/ultra-runs --name yolov8n
     /tmp/ultra/bin/python benchmarks/ultralytics_flights.py predict \\
         --weights /tmp/ultra-runs/yolov8n/weights/last.pt --work /tmp/flights --out /tmp/ultra-labels
     /tmp/ultra/bin/python benchmarks/ultralytics_flights.py latency --weights … --tile 320 --out latency.json
 
-``train``: ``yolov8n.yaml`` from scratch (no weights download), on the damwatch detector
-set's own ``data.yaml``, at the budget given (``amp=False, plots=False``, CPU).
+``train``: ``yolov8n.yaml`` from scratch (no weights download) on the same images damwatch's
+``detect train`` uses — every image of the ``--train`` dataset (all its splits), scored
+after each epoch on the ``--val`` one — copied with their labels under ``--scratch`` (so
+Ultralytics' label caches stay out of the DVC-tracked data), at the budget given
+(``amp=False, plots=False``, CPU); ``--recipe damwatch`` (the default) trains with
+damwatch's own optimiser settings, ``ultralytics`` with Ultralytics' defaults.
 ``predict``: each flight under ``--work`` (``*/epochs/*/rgb/*.JPG``) sliced into the
 same tiles as damwatch's sliced pass (``tile``, ``overlap``; origins as
 ``damwatch.detect.sliced.tiles``), the tiles of a frame in batches, the detections merged
@@ -79,11 +84,36 @@ def path_is_random(paths: list[Path | None]) -> bool:
     return paths == [None]
 
 
+def _scratch_dataset(train: Path, val: Path, scratch: Path) -> Path:
+    """Copies of ``train`` (every split) and ``val`` as one Ultralytics dataset; its yaml."""
+    import shutil
+
+    splits = []
+    for role, root in (("train", train), ("val", val)):
+        for images in sorted((root / "images").iterdir()):
+            dst = scratch / role / images.name
+            for kind in ("images", "labels"):
+                if (dst / kind).exists():
+                    shutil.rmtree(dst / kind)
+                src = root / kind / images.name
+                if src.is_dir():
+                    shutil.copytree(src, dst / kind, ignore=shutil.ignore_patterns("*.cache"))
+            splits.append((role, f"{role}/{images.name}/images"))
+    spec = scratch / "data.yaml"
+    lines = [f"path: {scratch.resolve()}"]
+    for role in ("train", "val"):
+        lines.append(f"{role}: [{', '.join(p for r, p in splits if r == role)}]")
+    spec.write_text("\n".join([*lines, "names:", "  0: person", "nc: 1", ""]))
+    return spec
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=(__doc__ or "").splitlines()[0])
     sub = ap.add_subparsers(dest="cmd", required=True)
     t = sub.add_parser("train")
-    t.add_argument("--data", required=True)
+    t.add_argument("--train", type=Path, required=True, help="a damwatch YOLO dataset (data.yaml)")
+    t.add_argument("--val", type=Path, required=True, help="the validation dataset")
+    t.add_argument("--scratch", type=Path, required=True, help="where the copies and data.yaml go")
     t.add_argument("--imgsz", type=int, default=320)
     t.add_argument("--epochs", type=int, default=30)
     t.add_argument("--batch", type=int, default=16)
@@ -108,6 +138,7 @@ def main() -> None:
     from ultralytics import YOLO
 
     if a.cmd == "train":
+        data = _scratch_dataset(a.train, a.val, a.scratch)
         t0 = time.perf_counter()
         # --recipe damwatch: damwatch's own training recipe (params.yaml detect:): SGD at
         # lr0 0.01 decaying linearly to 1 %, one optimiser step per batch (nbs = batch),
@@ -118,7 +149,7 @@ def main() -> None:
             if a.recipe == "damwatch" else {}
         )  # fmt: skip
         YOLO(a.model).train(
-            data=a.data, imgsz=a.imgsz, epochs=a.epochs, batch=a.batch, pretrained=False, amp=False,
+            data=str(data), imgsz=a.imgsz, epochs=a.epochs, batch=a.batch, pretrained=False, amp=False,
             plots=False, device="cpu", workers=0, project=a.project, name=a.name, exist_ok=True, **same,
         )  # fmt: skip
         print(f"trained in {time.perf_counter() - t0:.0f} s")
