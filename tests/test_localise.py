@@ -13,7 +13,7 @@ import pandas as pd
 import pytest
 
 from damwatch.camera import Pose, pixel_rays, project
-from damwatch.errors import ImageMetadataError
+from damwatch.errors import ImageMetadataError, InputFileError
 from damwatch.ingest.dji import ImageMetadata, ImageRecord
 from damwatch.localise.capture import CaptureGeometry, capture_geometry
 from damwatch.localise.detections import Detection, read_yolo_folder
@@ -296,8 +296,35 @@ def test_yolo_labels_put_a_bad_file_aside(tmp_path: Path) -> None:
     a, b = found["A.JPG"]
     assert a.box_px == pytest.approx((360.0, 240.0, 440.0, 360.0)) and a.score is None
     assert b.score == pytest.approx(0.83) and b.bottom_centre_px == pytest.approx((200.0, 480.0))
-    assert "B.txt, line 1" in skipped["B.txt"] and "got 4 values" in skipped["B.txt"]
+    assert "B.txt, line 1" in skipped["B.txt"] and "got 4 fields" in skipped["B.txt"]
     assert "outside the image" in skipped["C.txt"]
+
+
+@pytest.mark.parametrize(
+    ("line", "error"),
+    [
+        ("0 0.95 0.5 0.1000004 0.1", None),  # past the edge by the 6-decimal rounding only
+        ("0 0.95 0.5 0.1003 0.1", "outside the image"),
+        ("0 0.5 0.5 0 0.1", "positive width"),
+        ("0 0.5 0.5 nan 0.1", "not a finite number"),
+        ("1.5 0.5 0.5 0.1 0.1", "not a class id"),
+        ("0 0.5 0.5 0.1 x", "not a number"),
+    ],
+)
+def test_the_training_and_the_flight_readers_read_a_label_line_alike(
+    tmp_path: Path, line: str, error: str | None
+) -> None:
+    from damwatch.detect.data import read_labels
+
+    path = tmp_path / "a.txt"
+    path.write_text(line + "\n")
+    if error is None:
+        assert np.allclose(read_labels(path, {0: "person"}), [[float(v) for v in line.split()]])
+        assert len(read_yolo_folder(tmp_path, {"a.JPG": (100, 100)})[0]["a.JPG"]) == 1
+        return
+    with pytest.raises(InputFileError, match=error):
+        read_labels(path, {0: "person"})
+    assert error in read_yolo_folder(tmp_path, {"a.JPG": (100, 100)})[1]["a.txt"]
 
 
 def test_project_and_locate_agree_for_a_person_footpoint(exact_world: TwinWorld) -> None:

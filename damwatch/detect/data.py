@@ -31,6 +31,7 @@ from damwatch.atomic import write_json_atomic
 from damwatch.detect.boxes import xywh2xyxy
 from damwatch.detect.letterbox import letterbox
 from damwatch.errors import ConfigError, InputFileError
+from damwatch.localise.detections import read_yolo_rows
 from damwatch.params import read_yaml
 
 __all__ = [
@@ -51,8 +52,6 @@ IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png", ".tif", ".tiff", ".bmp")
 
 MAX_PIXELS = 120_000_000
 """Largest image decoded."""
-
-_TOLERANCE = 1e-4  # rounding of normalised coordinates written with 6 decimals
 
 
 @dataclass(frozen=True)
@@ -99,7 +98,8 @@ def _names(raw: object, where: Path) -> dict[int, str]:
 
 
 def read_labels(path: Path, names: dict[int, str]) -> NDArray[np.float32]:
-    """Boxes ``(n, 5)`` of one YOLO label file (a missing file: none).
+    """Boxes ``(n, 5)`` ``class cx cy w h`` of one YOLO label file (a missing file: none;
+    :func:`damwatch.localise.detections.read_yolo_rows`, without scores, of ``names``' classes).
 
     Raises
     ------
@@ -108,31 +108,7 @@ def read_labels(path: Path, names: dict[int, str]) -> NDArray[np.float32]:
     """
     if not path.exists():
         return np.zeros((0, 5), np.float32)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except (OSError, UnicodeDecodeError) as exc:
-        raise InputFileError(path, f"cannot read the label file: {exc}") from None
-    rows = []
-    for number, line in enumerate(text.splitlines(), start=1):
-        parts = line.split()
-        if not parts:
-            continue
-        if len(parts) != 5:
-            raise InputFileError(path, f"expected 'class cx cy w h', got {len(parts)} fields", line=number)
-        try:
-            values = [float(p) for p in parts]
-        except ValueError:
-            raise InputFileError(path, f"not a number in {line.strip()!r}", line=number) from None
-        cls, cx, cy, w, h = values
-        if not cls.is_integer() or int(cls) not in names:
-            raise InputFileError(path, f"class {parts[0]} is not one of {sorted(names)}", line=number)
-        if not all(np.isfinite(values)) or w <= 0 or h <= 0:
-            raise InputFileError(path, "a box needs a positive width and height", line=number)
-        t = _TOLERANCE
-        if cx - w / 2 < -t or cy - h / 2 < -t or cx + w / 2 > 1 + t or cy + h / 2 > 1 + t:
-            raise InputFileError(path, "box outside the image (coordinates are fractions 0–1)", line=number)
-        rows.append(values)
-    return np.asarray(rows, np.float32).reshape(-1, 5)
+    return read_yolo_rows(path, scores=False, classes=names)[:, :5].astype(np.float32)
 
 
 def read_split(folder: str | Path, split: str) -> YoloSplit:

@@ -10,13 +10,21 @@ malformed, puts that file aside with its reason; the other files are still read.
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
+from collections.abc import Collection, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 
+import numpy as np
+from numpy.typing import NDArray
+
 from damwatch.errors import InputFileError
 
-__all__ = ["CLASS_NAMES", "Detection", "read_yolo_folder", "read_yolo_labels"]
+__all__ = ["CLASS_NAMES", "Detection", "read_yolo_folder", "read_yolo_labels", "read_yolo_rows"]
+
+EDGE_TOLERANCE = 1e-4
+"""How far a box may reach past the image's edge, as a fraction of its size: the rounding
+of coordinates written with 6 decimals (a box touching the edge can come out a few
+millionths beyond it)."""
 
 CLASS_NAMES: dict[int, str] = {0: "person"}
 """Class ids of damwatch's detector (the twin's labels and the trained model)."""
@@ -58,56 +66,84 @@ class Detection:
         return x0 <= u <= x1 and y0 <= v <= y1
 
 
-def read_yolo_labels(
-    path: str | Path, width: int, height: int, *, class_names: Mapping[int, str] = CLASS_NAMES
-) -> list[Detection]:
-    """Read one YOLO label file for an image of ``width`` × ``height`` pixels.
+def read_yolo_rows(
+    path: str | Path, *, scores: bool = True, classes: Collection[int] | None = None
+) -> NDArray[np.float64]:
+    """The boxes of one YOLO label file: rows ``class, cx, cy, w, h, score``.
+
+    Parameters
+    ----------
+    path
+        The label file: a line ``class cx cy w h`` per box (and ``confidence`` after it
+        where ``scores``), centre and size as fractions of the image's width and height.
+    scores
+        Whether a line may carry a sixth value, the detector's confidence.
+    classes
+        The class ids allowed; ``None``: any whole number from 0.
+
+    Returns
+    -------
+    ndarray
+        ``(n, 6)`` float64; the score is NaN where a line gives none.
 
     Raises
     ------
     InputFileError
-        Naming the file and line of a malformed line: not 5 or 6 numbers, a class that is
-        not a whole number, or a box outside the image.
+        The file cannot be read, or a line is malformed (named with its line number):
+        the wrong number of values, not finite numbers, a class that is not one of
+        ``classes`` (or no class id), no width or height, or a box beyond the image.
     """
     src = Path(path)
     try:
         text = src.read_text(encoding="utf-8")
     except (OSError, UnicodeDecodeError) as exc:
         raise InputFileError(src, f"cannot read the label file: {exc}") from None
-    out = []
+    form = "class cx cy w h [confidence]" if scores else "class cx cy w h"
+    rows = []
     for number, line in enumerate(text.splitlines(), start=1):
         parts = line.split()
         if not parts:
             continue
+        if len(parts) not in ((5, 6) if scores else (5,)):
+            raise InputFileError(src, f"expected '{form}', got {len(parts)} fields", line=number)
         try:
             values = [float(p) for p in parts]
         except ValueError:
-            raise InputFileError(
-                src, "expected numbers 'class cx cy w h [confidence]'", line=number
-            ) from None
-        if len(values) not in (5, 6) or not all(math.isfinite(v) for v in values):
-            raise InputFileError(
-                src, f"expected 'class cx cy w h [confidence]', got {len(values)} values", line=number
-            )
+            raise InputFileError(src, f"not a number in {line.strip()!r}", line=number) from None
+        if not all(math.isfinite(v) for v in values):
+            raise InputFileError(src, f"not a finite number in {line.strip()!r}", line=number)
         cls, cx, cy, w, h = values[:5]
         if cls != int(cls) or cls < 0:
             raise InputFileError(src, f"class {parts[0]} is not a class id (0, 1, …)", line=number)
-        if not (
-            cx - w / 2 + 1e-6 >= 0
-            and cx + w / 2 <= 1 + 1e-6
-            and cy - h / 2 + 1e-6 >= 0
-            and cy + h / 2 <= 1 + 1e-6
-        ):
-            raise InputFileError(
-                src,
-                "box reaches outside the image (fractions of width and height must lie in 0…1)",
-                line=number,
-            )
+        if classes is not None and int(cls) not in classes:
+            raise InputFileError(src, f"class {parts[0]} is not one of {sorted(classes)}", line=number)
         if w <= 0 or h <= 0:
-            raise InputFileError(src, "box has no width or height", line=number)
+            raise InputFileError(src, "a box needs a positive width and height", line=number)
+        t = EDGE_TOLERANCE
+        if cx - w / 2 < -t or cy - h / 2 < -t or cx + w / 2 > 1 + t or cy + h / 2 > 1 + t:
+            raise InputFileError(
+                src, "box reaches outside the image (coordinates are fractions 0–1 of its size)", line=number
+            )
+        rows.append([*values[:5], values[5] if len(values) == 6 else math.nan])
+    return np.asarray(rows, np.float64).reshape(-1, 6)
+
+
+def read_yolo_labels(
+    path: str | Path, width: int, height: int, *, class_names: Mapping[int, str] = CLASS_NAMES
+) -> list[Detection]:
+    """Read one YOLO label file (:func:`read_yolo_rows`) for an image of ``width`` ×
+    ``height`` pixels.
+
+    Raises
+    ------
+    InputFileError
+        Naming the file and line of a malformed line.
+    """
+    out = []
+    for cls, cx, cy, w, h, score in read_yolo_rows(path):
         box = ((cx - w / 2) * width, (cy - h / 2) * height, (cx + w / 2) * width, (cy + h / 2) * height)
         kind = class_names.get(int(cls), f"class{int(cls)}")
-        out.append(Detection(kind, box, values[5] if len(values) == 6 else None))
+        out.append(Detection(kind, box, None if math.isnan(score) else float(score)))
     return out
 
 
