@@ -16,6 +16,7 @@ import pandas as pd
 from prefect import task
 
 from damwatch import store
+from damwatch.camera import CameraError
 from damwatch.damconfig import FenceZone
 from damwatch.errors import ImageMetadataError, InputFileError
 from damwatch.fence.watch import watch
@@ -23,7 +24,7 @@ from damwatch.ingest.dji import ImageRecord, read_dji_metadata
 from damwatch.localise.detections import Detection, read_yolo_labels
 from damwatch.localise.targets import ImageTargets, localise_image
 from damwatch.params import FenceParams, IngestParams, LocaliseParams
-from damwatch.sfm.priors import camera_guess
+from damwatch.sfm.priors import image_intrinsics
 from damwatch.transform.io import read_transform, transform_covariance
 from tasks.caching import RESULT_SERIALIZER, content_cache_key, value_hash
 from tasks.retry import RETRY_TRANSIENT
@@ -84,11 +85,15 @@ def localise_image_task(
         )
     sigma_z = surface.sigma_z_m if surface is not None and surface.sigma_z_m is not None else 0.0
     sigma_z = sigma_z if math.isfinite(sigma_z) else 0.0  # NaN: no DEM cell held 3 points
+    try:
+        intrinsics = image_intrinsics(meta)
+    except CameraError as exc:  # a zoom image whose focal length is unknown
+        return ImageTargets(image.name).record() | {"put_aside": {image.name: f"{image}: {exc}"}}
     found = localise_image(
         ImageRecord(image, meta),
         transform,
         detections=boxes,
-        intrinsics=camera_guess(meta.image_source, meta.width or 1, meta.height or 1),
+        intrinsics=intrinsics,
         surface=surface,
         params=params,
         lever_arm_m=ingest.lever_arm_m,

@@ -234,6 +234,34 @@ def test_round_trip_every_field(tmp_path: Path) -> None:
     assert read_dji_metadata_bytes(path.read_bytes(), name=path) == got
 
 
+def test_a_zoom_image_carries_its_focal_length_and_gets_the_zoom_camera(tmp_path: Path) -> None:
+    import dataclasses
+
+    from damwatch.camera import CameraError, h20t_wide, h20t_zoom
+    from damwatch.sfm.priors import image_intrinsics
+
+    zoom = dataclasses.replace(META, image_source="ZoomCamera", focal_length_mm=27.9)
+    got = read_dji_metadata(write_dji_jpeg(tmp_path / "DJI_0001_Z.JPG", _image(), zoom))
+    assert (got.image_source, got.focal_length_mm) == ("ZoomCamera", 27.9)
+    cam = image_intrinsics(got)
+    assert (cam.width, cam.height) == (128, 96)
+    assert cam.fx == pytest.approx(h20t_zoom(27.9).fx * 128 / 5184)
+    if EXIFTOOL is not None:
+        assert _exiftool_json(tmp_path / "DJI_0001_Z.JPG")["EXIF:FocalLength"] == 27.9
+    # the wide camera's intrinsics do not depend on a focal length tag
+    assert image_intrinsics(read_dji_metadata(write_dji_jpeg(tmp_path / "w.JPG", _image(), META))).fx == (
+        pytest.approx(h20t_wide().fx * 128 / 4056)
+    )
+    # without it (a stripped file) the pose and laser still read; the field of view does not
+    stripped = dataclasses.replace(zoom, focal_length_mm=None)
+    bare = read_dji_metadata(write_dji_jpeg(tmp_path / "z.JPG", _image(), stripped))
+    assert bare.focal_length_mm is None and bare.lrf_distance_m == 87.512
+    with pytest.raises(CameraError, match="focal length"):
+        image_intrinsics(bare)
+    with pytest.raises(CameraError, match="outside"):
+        image_intrinsics(dataclasses.replace(got, focal_length_mm=300.0))
+
+
 def test_values_are_printed_as_dji_prints_them(tmp_path: Path) -> None:
     data = dji_jpeg_bytes(_image(), META)
     for needle in (

@@ -16,14 +16,14 @@ import numpy as np
 import shapely
 from numpy.typing import NDArray
 
-from damwatch.camera import Intrinsics, Pose, project
+from damwatch.camera import CameraError, Intrinsics, Pose, project
 from damwatch.detect.sliced import tiles
 from damwatch.errors import ImageMetadataError
 from damwatch.fence.zones import ZoneShape
 from damwatch.ingest.dji import ImageMetadata
 from damwatch.localise.capture import capture_geometry
 from damwatch.localise.surface import Surface
-from damwatch.sfm.priors import camera_guess
+from damwatch.sfm.priors import image_intrinsics
 from damwatch.transform.models import Transform
 
 __all__ = ["PERSON_HEIGHT_M", "frame_tiles_to_search", "tiles_to_search", "zone_outlines"]
@@ -103,16 +103,15 @@ def frame_tiles_to_search(
     gnss_sigma_m: tuple[float, float],
 ) -> list[bool] | None:
     """:func:`tiles_to_search` for one DJI capture: its pose from the metadata through the
-    fitted ``transform`` (:func:`damwatch.localise.capture.capture_geometry`), the wide
-    camera's intrinsics at its size; ``None`` (search every tile) where the metadata lack
-    the size or the pose."""
+    fitted ``transform`` (:func:`damwatch.localise.capture.capture_geometry`), its camera's
+    intrinsics (:func:`damwatch.sfm.priors.image_intrinsics`); ``None`` (search every tile)
+    where the metadata lack the size, the pose or (a zoom image) the focal length."""
     if not meta.width or not meta.height:
         return None
     try:
         g = capture_geometry(image, meta, transform, lever_arm_m=lever_arm_m, gnss_sigma_m=gnss_sigma_m)
-    except ImageMetadataError:
+        camera = image_intrinsics(meta)
+    except (ImageMetadataError, CameraError):
         return None
     origins = tiles(max(meta.height, tile), max(meta.width, tile), tile, overlap)
-    return tiles_to_search(
-        origins, tile, camera_guess(meta.image_source, meta.width, meta.height), g.pose, outlines
-    )
+    return tiles_to_search(origins, tile, camera, g.pose, outlines)

@@ -13,8 +13,9 @@ A DJI M300 RTK + H20T JPEG carries its pose twice:
   ``LRFTargetLat``, ``LRFTargetLon``, ``LRFTargetAbsAlt``. Some writers put the values in
   child elements instead of attributes; both are read.
 * **EXIF** (an APP1 segment starting ``Exif\\0\\0``): IFD0 ``Make``/``Model``, the Exif
-  IFD's ``DateTimeOriginal`` and the GPS IFD's latitude/longitude as degree, minute,
-  second rationals with N/S/E/W references and ``GPSAltitude`` with its reference; and,
+  IFD's ``DateTimeOriginal`` and ``FocalLength`` (a zoom image's field of view), and the
+  GPS IFD's latitude/longitude as degree, minute, second rationals with N/S/E/W
+  references and ``GPSAltitude`` with its reference; and,
   where a writer gives them, the GPS quality tags ``GPSStatus`` (A/V), ``GPSMeasureMode``
   (2/3), ``GPSDOP`` and ``GPSHPositioningError`` (Exif 2.31). DJI cameras without RTK write
   none of these; the position's σ is then a default (see :func:`damwatch.sfm.priors.prior_sigma`).
@@ -170,6 +171,8 @@ class ImageMetadata:
         EXIF ``DateTimeOriginal``, naive: DJI writes the controller's local time.
     image_source : str
         DJI ``ImageSource``: ``"WideCamera"``, ``"ZoomCamera"`` or ``"InfraredCamera"``.
+    focal_length_mm : float
+        EXIF ``FocalLength``, millimetres (a zoom image's decides its field of view).
     gps_status : str
         DJI ``GpsStatus``: ``"RTK"`` when the RTK module positioned the image, else
         ``"Normal"`` (the aircraft's own GNSS).
@@ -213,6 +216,7 @@ class ImageMetadata:
     gps_measure_mode: str | None = None
     gps_dop: float | None = None
     gps_h_error_m: float | None = None
+    focal_length_mm: float | None = None
 
     @property
     def rtk_fixed(self) -> bool:
@@ -547,6 +551,7 @@ class _Exif:
     measure_mode: str | None = None
     dop: float | None = None
     h_error: float | None = None
+    focal_mm: float | None = None
 
 
 _TYPE_SIZES = {1: 1, 2: 1, 3: 2, 4: 4, 5: 8, 6: 1, 7: 1, 8: 2, 9: 4, 10: 8, 11: 4, 12: 8}
@@ -570,6 +575,7 @@ def _parse_exif(tiff: bytes, path: Path) -> _Exif:
     alt_ref = _exif_int(gps, 0x0005, bo, path, "GPSAltitudeRef")
     dop = _advisory_rational(gps, 0x000B, bo, path, "GPSDOP")
     h_error = _advisory_rational(gps, 0x001F, bo, path, "GPSHPositioningError")
+    focal = _advisory_rational(exif_ifd, 0x920A, bo, path, "FocalLength")
     return _Exif(
         make=_ascii(ifd0, 0x010F, path, "Make"),
         model=_ascii(ifd0, 0x0110, path, "Model"),
@@ -584,6 +590,7 @@ def _parse_exif(tiff: bytes, path: Path) -> _Exif:
         measure_mode=_ascii(gps, 0x000A, path, "GPSMeasureMode"),
         dop=dop,
         h_error=h_error,
+        focal_mm=focal if focal is not None and focal > 0 else None,
     )
 
 
@@ -760,6 +767,7 @@ def _combine(exif: _Exif, xmp: Mapping[str, str], layout: JpegLayout, path: Path
         gps_measure_mode=_one_of(exif.measure_mode, ("2", "3")),
         gps_dop=exif.dop,
         gps_h_error_m=exif.h_error,
+        focal_length_mm=exif.focal_mm,
     )
 
 

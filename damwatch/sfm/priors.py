@@ -27,7 +27,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.stats import binom, chi2
 
-from damwatch.camera import Intrinsics, body_axes, h20t_thermal, h20t_wide
+from damwatch.camera import CameraError, Intrinsics, body_axes, h20t_thermal, h20t_wide, h20t_zoom
 from damwatch.ingest.cameras import CameraTable
 from damwatch.ingest.dji import RTK_FIXED, RTK_FLOAT, ImageMetadata
 from damwatch.params import IngestParams, SfmParams
@@ -44,6 +44,7 @@ __all__ = [
     "camera_guess",
     "check_priors",
     "gnss_priors",
+    "image_intrinsics",
     "prior_sigma",
     "prior_std",
     "sfm_inputs",
@@ -89,15 +90,30 @@ def camera_geodetic(
     return float(lat[0]), float(lon[0]), float(h[0])
 
 
-def camera_guess(source: str | None, width: int, height: int) -> Intrinsics:
+def camera_guess(source: str | None, width: int, height: int, *, focal_mm: float | None = None) -> Intrinsics:
     """Intrinsics to start bundle adjustment from, by the image's DJI source and size.
 
-    Thermal images get the H20T thermal calibration; every other image the H20T wide
-    camera's (a 24-mm-equivalent lens), scaled to the image: SfM refines the focal length
-    and distortion.
+    Thermal images get the H20T thermal calibration; zoom images the H20T zoom camera at
+    their focal length (``focal_mm``, required for them); every other image the H20T
+    wide camera's (a 24-mm-equivalent lens); each scaled to the image: SfM refines the
+    focal length and distortion.
+
+    Raises
+    ------
+    CameraError
+        A zoom image without a focal length, or one outside the zoom's range.
     """
+    if source == "ZoomCamera":
+        if focal_mm is None:
+            raise CameraError("a zoom image needs its focal length (EXIF FocalLength)")
+        return h20t_zoom(focal_mm).scaled(width, height)
     base = h20t_thermal() if source == "InfraredCamera" else h20t_wide()
     return base.scaled(width, height)
+
+
+def image_intrinsics(meta: ImageMetadata) -> Intrinsics:
+    """:func:`camera_guess` for an image by its metadata (source, size, focal length)."""
+    return camera_guess(meta.image_source, meta.width or 1, meta.height or 1, focal_mm=meta.focal_length_mm)
 
 
 def prior_std(meta: ImageMetadata, sfm: SfmParams) -> tuple[float, float] | None:
@@ -287,7 +303,7 @@ def sfm_inputs(
         images.append(
             ImageInput(
                 folder / r.path.name,
-                camera_guess(r.meta.image_source, r.meta.width or 1, r.meta.height or 1),
+                image_intrinsics(r.meta),
                 (p - offset) * scale if usable and p is not None else None,
                 None if sigma is None or sigma.source == "rtk_default" or not usable else sigma.std_m,
             )

@@ -358,6 +358,8 @@ def _exif_tiff(meta: ImageMetadata, lat_deg: float, lon_deg: float, width: int, 
     ]
     if when:
         exif_ifd += [_entry(0x9003, _ascii(when)), _entry(0x9004, _ascii(when))]
+    if meta.focal_length_mm is not None:
+        exif_ifd.append(_rationals(0x920A, [(round(meta.focal_length_mm * 100), 100)]))
     gps = [
         # GPSHPositioningError came with GPS version 2.3 (Exif 2.31); without it, DJI's 2.2
         (0x0000, _BYTE, 4, bytes([2, 3 if meta.gps_h_error_m is not None else 2, 0, 0])),

@@ -31,7 +31,7 @@ from damwatch.localise.locate import SensorSigmas, laser_point, locate_by_ray
 from damwatch.localise.remeasure import error_table, remeasurement_summary
 from damwatch.localise.surface import Surface
 from damwatch.params import LocaliseParams, SynthParams
-from damwatch.sfm.priors import camera_guess
+from damwatch.sfm.priors import image_intrinsics
 from damwatch.synth.flight import Capture, aim
 from damwatch.synth.sensors import observe
 from damwatch.synth.twin import TwinWorld, build_world, seeded_rng
@@ -258,7 +258,7 @@ def remeasure_pedestrians(
             )
         path = dam.epoch(epoch).rgb_image(image)
         meta = read_dji_metadata(path)
-        intrinsics = camera_guess(meta.image_source, meta.width or 1, meta.height or 1)
+        intrinsics = image_intrinsics(meta)
         uv = np.array([d.bottom_centre_px for _, d in items])
         hits = []
         for transform in (fitted, truth):

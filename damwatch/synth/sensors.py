@@ -123,6 +123,7 @@ def observe(
     takeoff_h_m: float,
     true_range_m: float | None = None,
     image_source: str = "WideCamera",
+    focal_length_mm: float | None = None,
 ) -> tuple[ImageMetadata, TrueCamera]:
     """The DJI metadata an image would carry, and its true record.
 
@@ -142,6 +143,8 @@ def observe(
         Ellipsoidal height of the take-off point (for ``RelativeAltitude``), metres.
     true_range_m
         True laser range along the optical axis, metres, when the laser fired.
+    focal_length_mm
+        EXIF ``FocalLength``, millimetres (the zoom camera's setting).
     """
     antenna = antenna_position(capture, sensors.lever_arm_m)
     lat, lon, h = (float(v[0]) for v in truth.inverse(antenna[None, :]))
@@ -214,6 +217,7 @@ def observe(
         make="DJI",
         datetime_original=when,
         image_source=image_source,
+        focal_length_mm=focal_length_mm,
         gps_status=None if rtk_flag is not None else "Normal",
         gps_measure_mode=None if pdop is None else "3",
         gps_dop=pdop,
