@@ -83,10 +83,11 @@ def sfm_flow(
     tables = tables or o.tables
     cache_root = cache_root or o.cache
 
-    table = ingest_task(images)
+    every = ingest_task(images)
+    write_cameras_csv(every, o.cameras)
+    table = every.for_mapping()  # the zoom camera's laser shots are not mapped
     if not table.records:
-        raise DamwatchError(f"{images}: no readable DJI image with GPS")
-    write_cameras_csv(table, o.cameras)
+        raise DamwatchError(f"{images}: no readable DJI wide-camera image with GPS")
     lon = float(np.mean([r.meta.lon_deg for r in table.records if r.meta.lon_deg is not None]))
     projection = Projection.from_spec(cfg.projection_spec, lon_hint_deg=lon)
 
@@ -128,6 +129,7 @@ def sfm_flow(
         "sfm_cached": sfm_cached,
         "registered": len(geo.model.views),
         "images": len(table.records) + len(table.skipped),
+        "zoom_images": len(every.zoom),
         "skipped": [s.reason for s in table.skipped],
         "prior_warning": geo.prior_check.warning if geo.prior_check is not None else None,
         "notes": notes,

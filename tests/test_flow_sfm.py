@@ -45,8 +45,9 @@ def test_sfm_flow_registers_exactly_and_lists_bad_images(flawed_twin: Path, tmp_
         "DJI_9001_W.JPG",
         "DJI_9002_W.JPG",
     }
-    n_good = len(list((epoch / "rgb").glob("*.JPG"))) - 2
-    assert res["registered"] >= 0.98 * n_good
+    n_good = len(list((epoch / "rgb").glob("*_W.JPG"))) - 2  # the zoom shots are not mapped
+    assert res["registered"] >= 0.98 * n_good and res["images"] == n_good + 2
+    assert res["zoom_images"] == len(list((epoch / "rgb").glob("*_Z.JPG"))) > 0
 
     reg = json.loads((out / "registration.json").read_text())
     assert reg["aligned_to"] == "gcps" and reg["images"]["mean_reprojection_error_px"] < 1.0

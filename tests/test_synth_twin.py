@@ -12,6 +12,7 @@ from pathlib import Path
 
 import cv2
 import numpy as np
+import pandas as pd
 import pytest
 
 from damwatch.camera import Intrinsics, Pose, project
@@ -76,6 +77,8 @@ def test_layout(tiny_twin: Path) -> None:
     assert 16 <= len(rgb) <= 30
     assert len(list((epoch / "thermal").glob("*_T.tif"))) == len(rgb)
     assert len(list((epoch / "labels").glob("*_W.txt"))) == len(rgb)
+    zoom = sorted((epoch / "rgb").glob("*_Z.JPG"))
+    assert len(zoom) == 8 == len(list((epoch / "labels").glob("*_Z.txt")))  # one per person
     assert (epoch / "scan" / "scan.ply").stat().st_size > 0 and (
         epoch / "scan" / "scan.las"
     ).stat().st_size > 0
@@ -95,6 +98,30 @@ def test_layout(tiny_twin: Path) -> None:
     h = np.array([float(r["h"]) for r in rows])
     local = np.array([[float(r[k]) for k in "XYZ"] for r in rows])
     assert np.abs(truth.forward(lat, lon, h) - local).max() < 1e-3
+
+
+def test_a_zoom_shot_frames_its_person_at_the_laser_point(tiny_twin: Path) -> None:
+    """Each person gets a zoom shot: the zoom camera's metadata (source, focal length, the
+    laser's range), the person standing at the frame's centre, a sixth of it tall."""
+    epoch = tiny_twin / "epochs" / "2024-05-06"
+    boxes = pd.read_csv(tiny_twin / "truth" / "boxes.csv")
+    targets = pd.read_csv(tiny_twin / "truth" / "targets.csv")
+    people = set(targets.loc[(targets["kind"] == "person") & (targets["epoch"] == "2024-05-06"), "id"])
+    framed = set()
+    for path in sorted((epoch / "rgb").glob("*_Z.JPG")):
+        meta = read_dji_metadata(path)
+        assert meta.image_source == "ZoomCamera" and meta.focal_length_mm is not None
+        assert meta.lrf_distance_m is not None and 29 < meta.lrf_distance_m < 61
+        w, h = meta.width or 0, meta.height or 0
+        assert (w, h) == (1022, 766)  # the zoom's 5184 x 3888 scaled as the wide's 4056 -> 800
+        mine = boxes[boxes["image"] == path.name]
+        cx, cy = (mine["x_min"] + mine["x_max"]) / 2, (mine["y_min"] + mine["y_max"]) / 2
+        centred = mine[(abs(cx - w / 2) < 0.1 * w) & (abs(cy - h / 2) < 0.15 * h)]
+        assert len(centred) == 1, path.name
+        person = centred.iloc[0]
+        assert 0.08 * h < person["y_max"] - person["y_min"] < 0.25 * h  # a sixth, as it stands or leans
+        framed.add(person["id"])
+    assert framed == people
 
 
 def test_same_seed_same_bytes_other_seed_other_flight(tiny_twin: Path, tmp_path: Path) -> None:
@@ -200,12 +227,15 @@ def test_footpoints_sit_at_the_bottom_of_oblique_boxes(tiny_twin: Path) -> None:
     with (tiny_twin / "truth" / "cameras.csv").open() as fh:
         cams = {Path(r["image"]).name: r for r in csv.DictReader(fh)}
     truth, _, _ = read_transform(tiny_twin / "truth" / "transform.json")
-    cam = PROFILES["tiny"].rgb_camera()
-    checked = 0
+    rgb = tiny_twin / "epochs" / "2024-05-06" / "rgb"
+    checked, zoomed = 0, 0
     for b in boxes:
         c = cams[b["image"]]
         if float(c["pitch_deg"]) < -60 or int(b["visible_px"]) < 40:
             continue  # nadir views see people from above: the foot is not the box's bottom
+        focal = read_dji_metadata(rgb / b["image"]).focal_length_mm  # a zoom shot's
+        cam = PROFILES["tiny"].zoom_camera(focal) if focal else PROFILES["tiny"].rgb_camera()
+        zoomed += focal is not None
         centre = np.array([float(c[k]) for k in "XYZ"])
         az = float(truth.local_azimuth_deg(float(c["yaw_deg"]), float(c["lat"]), float(c["lon"])))
         pose = Pose.from_gimbal(centre, az, float(c["pitch_deg"]), float(c["roll_deg"]))
@@ -216,7 +246,7 @@ def test_footpoints_sit_at_the_bottom_of_oblique_boxes(tiny_twin: Path) -> None:
         # toe, so the footpoint lies within the bottom quarter of the box, not at its centre
         assert y1 - 0.25 * (y1 - y0) - 1 <= uv[0, 1] <= y1 + 1, (b, uv)
         checked += 1
-    assert checked >= 5
+    assert checked >= 5 and zoomed >= 5
 
 
 def test_yolo_labels_match_the_boxes(tiny_twin: Path) -> None:
@@ -239,7 +269,7 @@ def test_pycolmap_registers_the_tiny_flight(tiny_twin: Path, tmp_path: Path) -> 
     from damwatch.params import SfmParams
     from damwatch.sfm.reconstruct import ImageInput, read_report, reconstruct
 
-    images = sorted((tiny_twin / "epochs" / "2024-05-06" / "rgb").glob("*.JPG"))
+    images = sorted((tiny_twin / "epochs" / "2024-05-06" / "rgb").glob("*_W.JPG"))
     guess = h20t_wide(distortion=(0.0, 0.0, 0.0, 0.0)).scaled(800)
     params = SfmParams(use_pose_priors=False, max_num_features=3000)
     model = reconstruct([ImageInput(p, guess) for p in images], tmp_path / "sfm", params)
@@ -304,7 +334,7 @@ def test_image_width_keeps_the_profiles_flight_plan() -> None:
     assert cam.width == 800 and cam.fx == pytest.approx(base.profile.rgb_camera().fx / 2, rel=1e-3)
     # the same shots from the same places: only the pixels change
     a, b = plan_epoch(base, 0).captures, plan_epoch(narrow, 0).captures
-    assert [c.center_m for c in a] == [c.center_m for c in b] and len(a) == 48
+    assert [c.center_m for c in a] == [c.center_m for c in b] and len(a) == 48 + 8  # 8 zoom shots
     assert narrow.profile.thermal_width == base.profile.thermal_width
 
 

@@ -4,7 +4,7 @@ Columns (empty where a tag is absent): ``image, lat, lon, abs_alt_m, rel_alt_m,
 gimbal_yaw_deg, gimbal_pitch_deg, gimbal_roll_deg, flight_yaw_deg, flight_pitch_deg,
 flight_roll_deg, rtk_flag, rtk_std_lon_m, rtk_std_lat_m, rtk_std_hgt_m, lrf_distance_m,
 lrf_target_lat, lrf_target_lon, lrf_target_abs_alt_m, width, height, camera_model,
-image_source, datetime_original``. Positions are the RTK antenna's, as DJI records them.
+image_source, focal_length_mm, datetime_original``. Positions are the RTK antenna's, as DJI records them.
 
 Images that cannot be read, or that carry no GPS, are skipped with their reason; an RTK
 solution below *fixed* is kept but reported, and — by the ``ingest.require_rtk_fixed``
@@ -46,6 +46,7 @@ CAMERA_COLUMNS = (
     "height",
     "camera_model",
     "image_source",
+    "focal_length_mm",
     "datetime_original",
 )
 _FIELDS = {  # column -> ImageMetadata attribute, where the names differ
@@ -80,6 +81,17 @@ class CameraTable:
             for r in self.records
             if not r.meta.rtk_fixed
         ]
+
+    def for_mapping(self) -> CameraTable:
+        """The images a reconstruction maps the flight with: all but the zoom camera's
+        (a narrow, changing field of view that SfM cannot calibrate from a few shots;
+        they are placed through their capture's pose instead)."""
+        return CameraTable([r for r in self.records if r.meta.image_source != "ZoomCamera"], self.skipped)
+
+    @property
+    def zoom(self) -> list[ImageRecord]:
+        """The zoom camera's images (laser shots aimed at a target)."""
+        return [r for r in self.records if r.meta.image_source == "ZoomCamera"]
 
     def rows(self) -> list[dict[str, object]]:
         """The table as dicts with :data:`CAMERA_COLUMNS` keys (``None`` where absent)."""

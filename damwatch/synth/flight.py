@@ -10,7 +10,10 @@ A flight is what an inspection crew flies over a small dam with an M300 RTK + H2
   the dam looking back at it: the paper used such images to spread the control pairs
   of the transformation through the flight volume;
 * ``inspection`` — shots aimed at chosen targets (GCPs, points on the faces, people,
-  seepage) from varied positions and heights, with the laser rangefinder fired.
+  seepage) from varied positions and heights, with the laser rangefinder fired;
+* ``zoom`` — a patrol's laser shot at each person seen: the zoom camera (coaxial with the
+  laser) aimed at the person from 30–60 m, zoomed until they stand a sixth of the frame
+  tall, the zoom image alone saved.
 
 Everything is in the local dam frame; angles are the camera's azimuth (clockwise from
 local +Y), pitch (0 horizontal, -90 nadir) and roll, as in :mod:`damwatch.camera`.
@@ -26,13 +29,19 @@ import numpy as np
 from numpy.random import Generator
 from numpy.typing import NDArray
 
-from damwatch.camera import Intrinsics, h20t_thermal, h20t_wide
+from damwatch.camera import H20T_ZOOM_FOCAL_RANGE_MM, Intrinsics, h20t_thermal, h20t_wide, h20t_zoom
 from damwatch.synth.scene import DamGeometry
 
-__all__ = ["PROFILES", "Capture", "FlightProfile", "aim", "plan_flight"]
+__all__ = ["PROFILES", "Capture", "FlightProfile", "aim", "plan_flight", "zoom_focal_mm"]
 
 FloatArray = NDArray[np.float64]
-CaptureKind = Literal["nadir", "oblique", "high", "far", "inspection"]
+CaptureKind = Literal["nadir", "oblique", "high", "far", "inspection", "zoom"]
+
+PERSON_HEIGHT_M = 1.7
+"""Height of a standing person the zoom frames a shot for, metres."""
+
+ZOOM_PERSON_SHARE = 1 / 6
+"""Share of the zoom frame's height a standing person is zoomed to."""
 
 
 @dataclass(frozen=True)
@@ -87,6 +96,12 @@ class FlightProfile:
         """The thermal camera at this profile's image size."""
         return h20t_thermal().scaled(self.thermal_width)
 
+    def zoom_camera(self, focal_mm: float) -> Intrinsics:
+        """The zoom camera at a focal length, scaled as the wide camera is (5184 px wide at
+        ``full``)."""
+        zoom = h20t_zoom(focal_mm)
+        return zoom.scaled(round(zoom.width * self.image_width / h20t_wide().width))
+
 
 PROFILES: dict[str, FlightProfile] = {
     "tiny": FlightProfile("tiny", 800, 320, 70.0, 0.75, 0.6, 45.0, -45.0, 2, 1.6, 2, 2, 160.0, 3, 2.0),
@@ -113,7 +128,9 @@ class Capture:
     heading_deg
         Aircraft heading (body x axis), local azimuth, degrees: it turns the lever arm.
     target
-        Name of what an inspection shot aims at (its laser fires), else ``None``.
+        Name of what an inspection or zoom shot aims at (its laser fires), else ``None``.
+    focal_mm
+        The zoom camera's focal length, millimetres, for a ``zoom`` shot, else ``None``.
     """
 
     name: str
@@ -124,6 +141,7 @@ class Capture:
     roll_deg: float
     heading_deg: float
     target: str | None = None
+    focal_mm: float | None = None
 
 
 def aim(center_m: FloatArray, target_m: FloatArray) -> tuple[float, float]:
@@ -163,12 +181,22 @@ def _grid(
     return out
 
 
+def zoom_focal_mm(distance_m: float) -> float:
+    """The zoom camera's focal length, millimetres (0.1 mm steps, within its range), at
+    which a standing person ``distance_m`` away is :data:`ZOOM_PERSON_SHARE` of the frame tall."""
+    lo, hi = H20T_ZOOM_FOCAL_RANGE_MM
+    widest = h20t_zoom(lo)
+    f_px = ZOOM_PERSON_SHARE * widest.height * distance_m / PERSON_HEIGHT_M
+    return float(min(max(round(lo * f_px / widest.fy, 1), lo), hi))
+
+
 def plan_flight(
     geometry: DamGeometry,
     profile: FlightProfile,
     rng: Generator,
     *,
     targets: list[tuple[str, FloatArray]],
+    people: list[tuple[str, FloatArray]] | None = None,
     name_start: int = 1,
 ) -> list[Capture]:
     """Plan one flight over a dam.
@@ -183,13 +211,16 @@ def plan_flight(
         Source of the inspection positions and of small attitude jitter.
     targets
         ``(name, local point (3,))`` that inspection shots aim at, used in turn.
+    people
+        ``(name, local centre (3,))`` of the people a zoom shot is taken of, one each.
     name_start
         Number of the first image (``DJI_0001`` …).
 
     Returns
     -------
     list of Capture
-        In flight order: nadir grid, obliques, high grid, far shots, inspection shots.
+        In flight order: nadir grid, obliques, high grid, far shots, inspection shots,
+        zoom shots.
     """
     camera = profile.rgb_camera()
     crest = geometry.crest_z_m
@@ -199,11 +230,28 @@ def plan_flight(
     captures: list[Capture] = []
 
     def add(
-        kind: CaptureKind, c: FloatArray, azimuth: float, pitch: float, target: str | None = None
+        kind: CaptureKind,
+        c: FloatArray,
+        azimuth: float,
+        pitch: float,
+        target: str | None = None,
+        focal_mm: float | None = None,
     ) -> None:
         centre = (float(c[0]), float(c[1]), float(c[2]))
         name = f"DJI_{name_start + len(captures):04d}"
-        captures.append(Capture(name, kind, centre, azimuth % 360.0, pitch, 0.0, azimuth % 360.0, target))
+        captures.append(
+            Capture(name, kind, centre, azimuth % 360.0, pitch, 0.0, azimuth % 360.0, target, focal_mm)
+        )
+
+    def around(point: FloatArray, distance: float, elevation_deg: float, bearing: float) -> FloatArray:
+        elevation = math.radians(elevation_deg)
+        return np.asarray(point, dtype=np.float64) + distance * np.array(
+            [
+                math.cos(elevation) * math.sin(bearing),
+                math.cos(elevation) * math.cos(bearing),
+                math.sin(elevation),
+            ]
+        )
 
     grid = _grid(geometry, camera, profile.nadir_height_m, profile.forward_overlap, profile.side_overlap)
     for x, y, heading in grid:
@@ -235,14 +283,12 @@ def plan_flight(
     for k in range(profile.inspection_count if targets else 0):
         name, point = targets[k % len(targets)]
         distance = rng.uniform(25.0, 70.0)
-        elevation = math.radians(rng.uniform(25.0, 65.0))
-        bearing = rng.uniform(0.0, 2 * math.pi)
-        c = np.asarray(point, dtype=np.float64) + distance * np.array(
-            [
-                math.cos(elevation) * math.sin(bearing),
-                math.cos(elevation) * math.cos(bearing),
-                math.sin(elevation),
-            ]
-        )
+        elevation = rng.uniform(25.0, 65.0)
+        c = around(point, distance, elevation, rng.uniform(0.0, 2 * math.pi))
         add("inspection", c, *aim(c, point), target=name)
+
+    for name, point in people or []:
+        distance = rng.uniform(30.0, 60.0)
+        c = around(point, distance, rng.uniform(25.0, 50.0), rng.uniform(0.0, 2 * math.pi))
+        add("zoom", c, *aim(c, point), target=name, focal_mm=zoom_focal_mm(distance))
     return captures

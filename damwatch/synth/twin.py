@@ -186,7 +186,11 @@ def plan_epoch(world: TwinWorld, index: int) -> EpochContent:
     # interleave so that a short flight still aims at each kind of target
     order = sorted(range(len(targets)), key=lambda k: (k % 3, k))
     captures = plan_flight(
-        world.geometry, world.profile, seeded_rng(p.seed, _FLIGHT, index), targets=[targets[k] for k in order]
+        world.geometry,
+        world.profile,
+        seeded_rng(p.seed, _FLIGHT, index),
+        targets=[targets[k] for k in order],
+        people=[(o.name, o.centre_m) for o in people],
     )
     return EpochContent(epoch_id(index), index, people, distractors, patches, captures, scene, first)
 
@@ -316,18 +320,23 @@ def render_epoch(
     for k, cap in enumerate(content.captures):
         pose = Pose.from_gimbal(cap.center_m, cap.azimuth_deg, cap.pitch_deg, cap.roll_deg)
         img_rng = seeded_rng(p.seed, _IMAGE, content.index, k)
+        zoom = cap.kind == "zoom"
+        camera = world.profile.zoom_camera(cap.focal_mm or 0.0) if zoom else cam
         # the flight's sun is the renderer's default; only the pixels round the people and
-        # distractors (and their shadows) are supersampled, the rest are as one ray gives them
+        # distractors (and their shadows) are supersampled, the rest are as one ray gives
+        # them (a zoom frame's people are large: one ray a pixel)
         rgb = render_rgb(
             content.scene,
-            cam,
+            camera,
             pose,
             texture_seed=p.seed,
             albedo_override=overlay,
             noise_rng=img_rng,
-            subpixel=supersample_map(cam, pose, objects, scene=content.scene, sun_dir=DEFAULT_SUN_DIR),
+            subpixel=None
+            if zoom
+            else supersample_map(cam, pose, objects, scene=content.scene, sun_dir=DEFAULT_SUN_DIR),
         )
-        name = f"{cap.name}_W.JPG"
+        name = f"{cap.name}_Z.JPG" if zoom else f"{cap.name}_W.JPG"
         laser = _laser_range(content.scene, pose) if cap.target is not None else None
         meta, record = observe(
             cap,
@@ -335,15 +344,24 @@ def render_epoch(
             p.sensors,
             noise,
             image_name=dam.image_key(content.epoch, name),
-            width=cam.width,
-            height=cam.height,
+            width=camera.width,
+            height=camera.height,
             when=start + timedelta(seconds=3 * k),
             takeoff_h_m=takeoff,
             true_range_m=laser if laser is not None and np.isfinite(laser) else None,
+            image_source="ZoomCamera" if zoom else "WideCamera",
+            focal_length_mm=cap.focal_mm,
         )
         write_dji_jpeg(folder.rgb_image(name), np.ascontiguousarray(rgb.image[:, :, ::-1]), meta)
         files.cameras.append(record)
         files.metadata.append(meta)
+        boxes = person_boxes(rgb.triangle, content.first_triangle, content.people)
+        _write_labels(folder, name, boxes, camera)
+        files.boxes += [(content.epoch, name, pid, x0, y0, x1, y1, n) for pid, x0, y0, x1, y1, n in boxes]
+        advance(f"twin {content.epoch}", k + 1, len(content.captures))
+        if zoom:  # the zoom image alone: no thermal frame, no GCP picks for SfM
+            log(f"  {content.epoch} {name} (zoom {cap.focal_mm:g} mm at {cap.target}) {len(boxes)} people")
+            continue
         thermal = render_thermal(
             content.scene,
             tcam,
@@ -355,23 +373,26 @@ def render_epoch(
             offset_k=float(drift[k]),
         )
         write_thermal_tiff(thermal.celsius, folder.thermal_image(cap.name))
-        boxes = person_boxes(rgb.triangle, content.first_triangle, content.people)
-        lines = [
-            f"0 {(x0 + x1) / 2 / cam.width:.6f} {(y0 + y1) / 2 / cam.height:.6f} "
-            f"{(x1 - x0) / cam.width:.6f} {(y1 - y0) / cam.height:.6f}"
-            for _, x0, y0, x1, y1, _ in boxes
-        ]
-        folder.labels.mkdir(parents=True, exist_ok=True)
-        folder.label_file(name).write_text("".join(f"{line}\n" for line in lines))
-        files.boxes += [(content.epoch, name, pid, x0, y0, x1, y1, n) for pid, x0, y0, x1, y1, n in boxes]
         for gcp, u, v in gcp_observations(content.scene, cam, pose, world.markers):
             files.gcp_observations.append((gcp, u, v, name))
         log(f"  {content.epoch} {name} ({cap.kind}) {len(boxes)} people")
-        advance(f"twin {content.epoch}", k + 1, len(content.captures))
     _write_gcp_list(world, folder.gcp_list, files.gcp_observations)
     if scan:
         _write_scan(world, content, folder)
     return files
+
+
+def _write_labels(
+    folder: EpochData, name: str, boxes: list[tuple[str, int, int, int, int, int]], camera: Intrinsics
+) -> None:
+    """The image's YOLO label file: one line per person box, fractions of its size."""
+    lines = [
+        f"0 {(x0 + x1) / 2 / camera.width:.6f} {(y0 + y1) / 2 / camera.height:.6f} "
+        f"{(x1 - x0) / camera.width:.6f} {(y1 - y0) / camera.height:.6f}"
+        for _, x0, y0, x1, y1, _ in boxes
+    ]
+    folder.labels.mkdir(parents=True, exist_ok=True)
+    folder.label_file(name).write_text("".join(f"{line}\n" for line in lines))
 
 
 def _write_scan(world: TwinWorld, content: EpochContent, folder: EpochData) -> None:
