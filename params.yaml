@@ -271,4 +271,5 @@ detect:                     # pedestrian detector (issues 12, 24); the shipped m
     overlap: 0.2
     full_frame: false       # also the whole frame letterboxed (large people)
     zone_tiles_only: true   # inspections: search only tiles that can show a fence zone (pose + surface)
+    max_gsd_m: 0.06         # search only frames this fine at their centre, m/px (shoulders >= 8 px); null: all
     backend: torch          # or onnxruntime: exported once, checked against torch, faster on CPU

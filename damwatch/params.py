@@ -987,6 +987,11 @@ class PredictParams(_Section):
         In an inspection (where the capture's pose and a surface model are known), search
         only the tiles that can show someone in a fence zone
         (:mod:`damwatch.detect.zones`); ``false``: every tile.
+    max_gsd_m
+        In the detect flow, search only frames whose ground sampling distance at the
+        centre (:func:`damwatch.detect.gsd.frame_gsd_m`) is at most this, metres a pixel
+        (0.06: a person's half-metre shoulders at least 8 px); coarser ones are counted and
+        named, not searched; ``null``: every frame.
     backend
         ``torch``, or ``onnxruntime``: the weights exported to ONNX once (checked against
         torch by :func:`damwatch.detect.export.export_onnx`, kept in the user's cache
@@ -1003,6 +1008,7 @@ class PredictParams(_Section):
     overlap: float = Field(0.2, ge=0.0, lt=1.0)
     full_frame: bool = False
     zone_tiles_only: bool = True
+    max_gsd_m: float | None = Field(0.06, gt=0.0)
     backend: Literal["torch", "onnxruntime"] = "torch"
 
 

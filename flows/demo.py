@@ -165,7 +165,7 @@ def _stage_lines(out: DemoOutputs, run: EpochRun, inspection: dict[str, Any], pa
     thermal, compare = stages["thermal"], stages["compare"]
     by_status = ", ".join(f"{n} {k}" for k, n in sorted(thermal.get("by_status", {}).items())) or "none"
     lines = [
-        *_detection_lines(out, run, stages["detect"]),
+        *_detection_lines(out, run, stages["detect"], params.detect.predict.max_gsd_m),
         f"localisation: {loc['targets']} targets ({methods}) from {loc['images_used']} images",
         f"fence: {fence.get('alerts', 0)} alerts ({by_rule}), {fence.get('dwell_records', 0)} dwell records",
         f"seepage: {thermal.get('anomalies', 0)} cold areas ({by_status})"
@@ -188,30 +188,46 @@ def _stage_lines(out: DemoOutputs, run: EpochRun, inspection: dict[str, Any], pa
     return lines
 
 
-def _detection_lines(out: DemoOutputs, run: EpochRun, stage: dict[str, Any]) -> list[str]:
-    """What the detector found on the first flight, against the twin's true people."""
+def _detection_lines(
+    out: DemoOutputs, run: EpochRun, stage: dict[str, Any], max_gsd_m: float | None
+) -> list[str]:
+    """What the detector found on the first flight, against the twin's true people in the
+    frames it searched; the frames too coarse to search."""
     if stage["status"] != "done":
         return [f"people: detector {_not_done(stage)}"]
     from damwatch.detect.score import HEIGHT_BANDS_PX, match_flight, recall_by_size
     from damwatch.ingest.cameras import read_cameras
 
+    summary = json.loads(run.detect.summary.read_text(encoding="utf-8"))
+    coarse: dict[str, float] = summary.get("too_coarse", {})
     epoch = out.twin.epoch(run.path.name)
+    records = read_cameras(epoch.images()).records
     sizes = {
-        r.path.name: (r.meta.width or 0, r.meta.height or 0) for r in read_cameras(epoch.images()).records
+        r.path.name: (r.meta.width or 0, r.meta.height or 0) for r in records if r.path.name not in coarse
     }
     truth = pd.read_csv(out.twin.truth.boxes)
-    m = match_flight(run.detect.labels, truth[truth["epoch"] == epoch.id], sizes)
+    truth = truth[(truth["epoch"] == epoch.id) & truth["image"].isin(sizes)]
+    m = match_flight(run.detect.labels, truth, sizes)
     bands = recall_by_size(m.boxes, HEIGHT_BANDS_PX, "height_px")
     by_size = ", ".join(
         f"{k.replace('_', ' ')} px {v['recall']:.2f} of {v['boxes']}" for k, v in bands.items() if v["boxes"]
     )
     precision = f"{len(m.owner) / m.detections:.2f}" if m.detections else "-"
-    return [
-        f"people: the detector ({stage['model']}, {stage['seconds_per_image']:.1f} s an image) found "
-        f"{stage['detections']}: {len(m.owner)} of the {len(m.boxes)} true boxes at IoU 0.5, precision "
-        f"{precision}; {stage.get('on_gcp_boards', 0)} on GCP boards",
+    lines = [
+        f"people: the detector ({stage['model']}, {stage['seconds_per_image']:.1f} s an image) searched "
+        f"{len(sizes)} of {len(records)} images and found {stage['detections']}: {len(m.owner)} of the "
+        f"{len(m.boxes)} people in them at IoU 0.5, precision {precision}; "
+        f"{stage.get('on_gcp_boards', 0)} on GCP boards",
         f"  recall by person height: {by_size or 'no people'}",
-    ] + ([_tiles_line(stage["tiles"])] if "tiles" in stage else [])
+    ]
+    if coarse:
+        gsd = sorted(coarse.values())
+        lines.append(
+            f"  not searched: {len(coarse)} frames at {100 * gsd[0]:.0f}–{100 * gsd[-1]:.0f} cm a pixel, "
+            f"coarser than detect.predict.max_gsd_m ({100 * (max_gsd_m or 0):.0f} cm): people a few "
+            "pixels wide (the twin's wide frames are 800 px; the H20T's own 4056 px gives 2–3 cm)"
+        )
+    return lines + ([_tiles_line(stage["tiles"])] if "tiles" in stage else [])
 
 
 def _tiles_line(tiles: dict[str, int]) -> str:

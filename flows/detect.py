@@ -34,6 +34,7 @@ from damwatch.atomic import atomic_file, write_json_atomic
 from damwatch.dataset import DetectorModels, DetectOutputs
 from damwatch.detect.boards import detections_on_boards, read_board_sightings
 from damwatch.detect.data import IMAGE_SUFFIXES, assign_folds, write_folds
+from damwatch.detect.gsd import frame_gsd_m
 from damwatch.detect.kfold import fold_indices, image_keys, summarise_folds
 from damwatch.detect.output import detections_frame, write_yolo_predictions
 from damwatch.detect.sources import read_dataset
@@ -45,7 +46,8 @@ from damwatch.detect.weights import (
     sidecar_path,
     write_tensors,
 )
-from damwatch.errors import InputFileError
+from damwatch.errors import ImageMetadataError, InputFileError
+from damwatch.ingest.dji import read_dji_metadata
 from damwatch.params import Params, PredictParams
 from flows.runners import Gathered, gather, task_runner
 from tasks.detect import detect_task, train_task
@@ -103,7 +105,8 @@ def detect_flow(
         ``cached`` (how many images' results came from the task cache), and with
         ``boards`` ``on_gcp_boards`` (``image, line, gcp, score`` per detection on one);
         ``tiles`` with ``search``: ``images`` with zone tiles, their tiles ``searched`` and
-        ``skipped`` (outside every fence zone).
+        ``skipped`` (outside every fence zone); ``too_coarse``: image → its ground sampling
+        distance, m/px, for the frames not searched (coarser than ``detect.predict.max_gsd_m``).
     """
     p = params or Params()
     outputs = DetectOutputs(out)
@@ -115,6 +118,8 @@ def detect_flow(
     )
     if not files:
         raise InputFileError(Path(images), "no images to search (JPEG, PNG, TIFF or BMP files)")
+    coarse = too_coarse(files, p.detect.predict.max_gsd_m)
+    files = [f for f in files if f.name not in coarse]
     t0 = time.perf_counter()
     threads = torch.get_num_threads()
     try:
@@ -132,7 +137,12 @@ def detect_flow(
     for name, d in dets.items():
         write_yolo_predictions(outputs.labels / f"{Path(name).stem}.txt", d, *sizes[name])
     skipped = {r["image"]: r["error"] for r in found if "error" in r}
-    extra: dict[str, Any] = {"epoch": epoch, "task_runner": dask or "threads", "cached": gathered.cached}
+    extra: dict[str, Any] = {
+        "epoch": epoch,
+        "task_runner": dask or "threads",
+        "cached": gathered.cached,
+        "too_coarse": coarse,
+    }
     if boards is not None:
         extra["on_gcp_boards"] = detections_on_boards(dets, read_board_sightings(boards))
     if search is not None:
@@ -156,6 +166,23 @@ def detect_flow(
         producer=summary["model"],
     )
     return summary
+
+
+def too_coarse(files: list[Path], max_gsd_m: float | None) -> dict[str, float]:
+    """The images whose ground sampling distance at the centre is coarser than
+    ``max_gsd_m`` (:func:`damwatch.detect.gsd.frame_gsd_m`): name → GSD, metres a pixel.
+    An image whose GSD its metadata cannot tell (or that is no DJI image) is searched."""
+    if max_gsd_m is None:
+        return {}
+    out = {}
+    for f in files:
+        try:
+            gsd = frame_gsd_m(read_dji_metadata(f))
+        except ImageMetadataError:
+            continue
+        if gsd is not None and gsd > max_gsd_m:
+            out[f.name] = round(gsd, 4)
+    return out
 
 
 def record_detections(

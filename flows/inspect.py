@@ -184,6 +184,7 @@ def inspect_flow(
             "status": "done",
             "registered": sfm["registered"],
             "images": sfm.get("images"),
+            "zoom_images": sfm.get("zoom_images"),
             "skipped": sfm.get("skipped", []),
             "cached": sfm.get("sfm_cached"),
             "seconds": round(time.perf_counter() - t0, 1),
@@ -204,7 +205,8 @@ def inspect_flow(
         stages["detect"]["on_gcp_boards"] = len(detected.get("on_gcp_boards", []))
         if "tiles" in detected:
             stages["detect"]["tiles"] = detected["tiles"]
-        if not detected["images"]:  # a stage that read nothing failed
+        stages["detect"]["too_coarse"] = len(detected.get("too_coarse", {}))
+        if not detected["images"] and not detected.get("too_coarse"):  # a stage that read nothing failed
             stages["detect"] |= {
                 "status": "failed",
                 "error": f"no image could be read ({run.detect.summary})",

@@ -69,7 +69,7 @@ def sfm_task(
     while its folder exists (:func:`flows.sfm.sfm_flow` copies the model out of it, and
     reconstructs into its own ``cache_root`` when the folder is gone).
     """
-    table = read_cameras(images).for_mapping()
+    table = read_cameras(images)
     lon = [r.meta.lon_deg for r in table.records if r.meta.lon_deg is not None]
     projection = Projection.from_spec(projection_spec, lon_hint_deg=sum(lon) / len(lon) if lon else None)
     inputs, offset = sfm_inputs(table, images, projection, ingest, params)

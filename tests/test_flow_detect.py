@@ -149,3 +149,23 @@ def test_the_same_tables_from_threads_and_from_a_two_worker_dask_cluster(
     assert len(threads) > 0 and threads.equals(dask)
     for label in (tmp_path / "out-None" / "labels").iterdir():
         assert label.read_bytes() == (tmp_path / "out-local" / "labels" / label.name).read_bytes()
+
+
+def test_frames_too_coarse_for_people_are_named_not_searched(tiny_twin: Path, tmp_path: Path) -> None:
+    """The tiny twin's 800 px wide frames sample the ground at 7-34 cm a pixel (12 cm for the
+    nadir grid: a person's shoulders 4 px): counted with their GSD, not searched; its zoom
+    shots (1.3 cm) are."""
+    from damwatch.dataset import DamData
+    from flows.detect import detect_flow
+    from tests.test_detect_pipeline import random_weights
+
+    flight = DamData(tiny_twin).epoch(DamData(tiny_twin).epoch_ids()[0])
+    weights = random_weights(tmp_path / "w.safetensors", imgsz=64)
+    params = Params(detect=DetectParams(predict={"conf_thres": 0.5, "weights": str(weights)}))  # type: ignore[arg-type]
+    res = detect_flow(flight.images(), tmp_path / "out", params, dam="d", epoch="e")
+    wide = sorted(p.name for p in flight.images().glob("*_W.JPG"))
+    zoom = sorted(p.name for p in flight.images().glob("*_Z.JPG"))
+    assert sorted(res["too_coarse"]) == wide and res["images"] == len(zoom) == 8
+    assert 0.07 < min(res["too_coarse"].values()) and max(res["too_coarse"].values()) < 0.4
+    assert json.loads((tmp_path / "out" / "detect.json").read_text())["too_coarse"] == res["too_coarse"]
+    assert sorted(p.stem for p in (tmp_path / "out" / "labels").glob("*.txt")) == [Path(z).stem for z in zoom]

@@ -68,10 +68,12 @@ def test_every_stage_runs_and_the_tables_hold_the_flight(tiny_twin: Path, inspec
     assert json.loads(run.summary.read_text()) == summary
     assert dam.current_transform.read_bytes() == run.sfm.transform.read_bytes()
     assert stages["localise"]["targets"] > 0 and stages["sfm"]["registered"] >= 0.9 * stages["sfm"]["images"]
-    # the detector searched every image; what it found is in the table and what localise placed
+    # the detector searched the zoom shots (8, one per person) and not the 800 px wide frames
+    # (7-34 cm a pixel, coarser than detect.predict.max_gsd_m); what it found is in the
+    # table and what localise placed
     from damwatch.detect.weights import model_hash, resolve_weights
 
-    assert stages["detect"]["images"] == stages["sfm"]["images"]
+    assert (stages["detect"]["images"], stages["detect"]["too_coarse"]) == (8, stages["sfm"]["images"])
     assert stages["detect"]["model"] == model_hash(resolve_weights(Params().detect.predict.weights))
     found = store.read(dam.tables, "detections", dam=dam.dam)
     assert len(found) == stages["detect"]["detections"] and set(found["epoch"]) <= {EPOCH}

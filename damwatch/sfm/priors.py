@@ -278,7 +278,8 @@ def sfm_inputs(
     ingest: IngestParams,
     sfm: SfmParams | None = None,
 ) -> tuple[list[ImageInput], FloatArray]:
-    """Images with intrinsics guesses and GNSS priors in the ``prior`` frame.
+    """The mapping images (:meth:`~damwatch.ingest.cameras.CameraTable.for_mapping`: not
+    the zoom camera's) with intrinsics guesses and GNSS priors in the ``prior`` frame.
 
     The prior frame is ``((E − E0) / k, (N − N0) / k, h − h0)``: the projected camera
     centres with the map's point scale ``k`` at the flight taken out, so that the frame
@@ -295,6 +296,7 @@ def sfm_inputs(
     images, offset_m
         The inputs, and the ``(E0, N0, h0)`` (whole hundreds of metres) subtracted.
     """
+    table = table.for_mapping()
     priors, offset, scale = _projected_priors(table, projection, ingest)
     images = []
     for r, p in zip(table.records, priors, strict=True):
