@@ -166,6 +166,6 @@ def test_frames_too_coarse_for_people_are_named_not_searched(tiny_twin: Path, tm
     wide = sorted(p.name for p in flight.images().glob("*_W.JPG"))
     zoom = sorted(p.name for p in flight.images().glob("*_Z.JPG"))
     assert sorted(res["too_coarse"]) == wide and res["images"] == len(zoom) == 8
-    assert 0.07 < min(res["too_coarse"].values()) and max(res["too_coarse"].values()) < 0.4
+    assert min(res["too_coarse"].values()) > 0.07 and max(res["too_coarse"].values()) < 0.4
     assert json.loads((tmp_path / "out" / "detect.json").read_text())["too_coarse"] == res["too_coarse"]
     assert sorted(p.stem for p in (tmp_path / "out" / "labels").glob("*.txt")) == [Path(z).stem for z in zoom]
