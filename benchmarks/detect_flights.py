@@ -15,7 +15,8 @@ model's input size, torch on this machine's cores, one frame at a time); the wal
 each frame's detection is measured, reading the image included.
 
 Scored against the twin's truth (``truth/boxes.csv``: every person with at least a few
-visible pixels in a frame):
+visible pixels in a frame), over every frame and apart for the wide frames and the zoom
+shots (a twin written since the zoom shots were added has one of each person):
 
 * recall at IoU ≥ 0.5 and at "a detection's centre lies in the box" (2 px margin), by box
   height (< 8, 8–16, 16–32, ≥ 32 px) and for everybody;
@@ -83,21 +84,25 @@ def flight_params(params: Params, spec: str) -> Any:
 
 
 def look_alikes(synth: Any) -> dict[str, dict[str, np.ndarray]]:
-    """Per frame name, the pixels of the GCP boards' centres the camera sees and of the
-    distractors' centres in the frame, from the twin's own poses (``(m, 2)`` each)."""
+    """Per frame name (wide and zoom), the pixels of the GCP boards' centres the camera sees
+    and of the distractors' centres in the frame, from the twin's own poses (``(m, 2)`` each)."""
     world = build_world(synth)
     content = plan_epoch(world, 0)
-    cam = world.profile.rgb_camera()
     centres = np.array([o.centre_m for o in content.distractors]).reshape(-1, 3)
     out = {}
     for cap in content.captures:
+        zoom = cap.kind == "zoom"
+        cam = world.profile.zoom_camera(cap.focal_mm or 0.0) if zoom else world.profile.rgb_camera()
         pose = Pose.from_gimbal(cap.center_m, cap.azimuth_deg, cap.pitch_deg, cap.roll_deg)
         boards = np.array([(u, v) for _, u, v in gcp_observations(content.scene, cam, pose, world.markers)])
         uv, _, front = (
             project(cam, pose, centres) if len(centres) else (np.zeros((0, 2)), None, np.zeros(0, bool))
         )
         inside = front & (uv[:, 0] >= 0) & (uv[:, 0] < cam.width) & (uv[:, 1] >= 0) & (uv[:, 1] < cam.height)
-        out[f"{cap.name}_W.JPG"] = {"boards": boards.reshape(-1, 2), "distractors": uv[inside].reshape(-1, 2)}
+        out[f"{cap.name}_{'Z' if zoom else 'W'}.JPG"] = {
+            "boards": boards.reshape(-1, 2),
+            "distractors": uv[inside].reshape(-1, 2),
+        }
     return out
 
 
@@ -175,6 +180,31 @@ def score_flight(
     }
 
 
+def by_camera(
+    labels: Path,
+    truth: pd.DataFrame,
+    sizes: dict[str, tuple[int, int]],
+    alike: dict[str, dict[str, np.ndarray]],
+    camera: dict[str, str],
+    seconds: dict[str, float] | None,
+) -> dict[str, Any]:
+    """:func:`score_flight` over every frame, and for the wide and the zoom frames apart
+    (with the seconds a frame, where known)."""
+    out = score_flight(labels, truth, sizes, alike)
+    for cam in sorted(set(camera.values())):
+        mine = {n: wh for n, wh in sizes.items() if camera[n] == cam}
+        part = score_flight(labels, truth[truth["image"].isin(mine)], mine, alike)
+        if seconds is not None:
+            part["seconds_per_frame"] = float(np.mean([seconds[n] for n in mine]))
+        out[cam] = part
+    if seconds is not None:
+        out |= {
+            "seconds_per_frame": float(np.mean(list(seconds.values()))),
+            "seconds_max": max(seconds.values()),
+        }
+    return out
+
+
 def main() -> None:
     from damwatch.ingest.cameras import read_cameras
 
@@ -205,32 +235,37 @@ def main() -> None:
         truth = truth[truth["epoch"] == epoch.id]
         alike = look_alikes(synth)
         labels = twin.path / "damwatch-labels"
-        seconds = detect_flight(images, labels, weights, params)
+        seconds = dict(
+            zip((p.name for p in images), detect_flight(images, labels, weights, params), strict=True)
+        )
+        camera = {r.path.name: "zoom" if r.meta.image_source == "ZoomCamera" else "wide" for r in records}
         row: dict[str, Any] = {
             "flight": spec,
-            "frames": len(images),
-            "frame_px": list(next(iter(sizes.values()))),
+            "frames": {c: sum(v == c for v in camera.values()) for c in ("wide", "zoom")},
+            "frame_px": {camera[n]: list(wh) for n, wh in sizes.items()},
             "people_visible": int(truth["id"].nunique()),
-            "damwatch": score_flight(labels, truth, sizes, alike)
-            | {"seconds_per_frame": float(np.mean(seconds)), "seconds_max": float(np.max(seconds))},
+            "damwatch": by_camera(labels, truth, sizes, alike, camera, seconds),
         }
         for name, root in external.items():
             folder = Path(root) / spec.replace(":", "-")
             timing = (
                 json.loads((folder / "timing.json").read_text()) if (folder / "timing.json").is_file() else {}
             )
-            row[name] = score_flight(folder / "labels", truth, sizes, alike) | {
+            row[name] = by_camera(folder / "labels", truth, sizes, alike, camera, None) | {
                 "seconds_per_frame": timing.get("seconds_per_frame")
             }
         flights.append(row)
-        ours = row["damwatch"]
-        print(
-            spec,
-            f"{row['frames']} frames, {row['people_visible']} people: recall {ours['recall_iou50']}, "
-            f"precision {ours['precision_iou50']}, false on {ours['false_detections_on']}, "
-            f"{ours['seconds_per_frame']:.2f} s/frame",
-            flush=True,
-        )
+        for cam in ("wide", "zoom"):
+            if cam in row["damwatch"]:
+                ours = row["damwatch"][cam]
+                print(
+                    spec,
+                    cam,
+                    f"{row['frames'][cam]} frames: recall {ours['recall_iou50']}, precision "
+                    f"{ours['precision_iou50']}, false on {ours['false_detections_on']}, "
+                    f"{ours['seconds_per_frame']:.2f} s/frame",
+                    flush=True,
+                )
     side = read_sidecar(weights)
     doc = {
         "benchmark": "detect_flights",

@@ -302,7 +302,9 @@ def render_epoch(
     The RGB images are lit by the renderer's default sun (the same in every epoch, so the
     ground looks alike for SfM); the pixels round each person and distractor and its
     shadow are supersampled (:func:`damwatch.synth.render.supersample_map`), the others
-    keep one ray each. Labels are the people's visible pixels (:func:`person_boxes`)."""
+    keep one ray each. A ``zoom`` capture writes its zoom image alone (no thermal frame,
+    no GCP picks). Labels are the people's visible pixels (:func:`person_boxes`), for
+    every image."""
     folder = dam.epoch(content.epoch)
     p = world.params
     cam = world.profile.rgb_camera()
