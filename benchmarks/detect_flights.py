@@ -176,7 +176,7 @@ def score_flight(
         "precision_centre": centre_in_person / n if n else None,
         "by_height": recall_by_size(b, HEIGHT_BANDS_PX, "height_px"),
         "false_detections_on": on,
-        "gcp_board_sightings": int(sum(len(a["boards"]) for a in alike.values())),
+        "gcp_board_sightings": int(sum(len(alike[n]["boards"]) for n in sizes if n in alike)),
     }
 
 
