@@ -34,7 +34,7 @@ from damwatch.atomic import atomic_file, write_json_atomic
 from damwatch.dataset import DetectorModels, DetectOutputs
 from damwatch.detect.boards import detections_on_boards, read_board_sightings
 from damwatch.detect.data import IMAGE_SUFFIXES, assign_folds, write_folds
-from damwatch.detect.gsd import frame_gsd_m
+from damwatch.detect.gsd import too_coarse
 from damwatch.detect.kfold import fold_indices, image_keys, summarise_folds
 from damwatch.detect.output import detections_frame, write_yolo_predictions
 from damwatch.detect.sources import read_dataset
@@ -46,8 +46,7 @@ from damwatch.detect.weights import (
     sidecar_path,
     write_tensors,
 )
-from damwatch.errors import ImageMetadataError, InputFileError
-from damwatch.ingest.dji import read_dji_metadata
+from damwatch.errors import InputFileError
 from damwatch.params import Params, PredictParams
 from flows.runners import Gathered, gather, task_runner
 from tasks.detect import detect_task, train_task
@@ -166,23 +165,6 @@ def detect_flow(
         producer=summary["model"],
     )
     return summary
-
-
-def too_coarse(files: list[Path], max_gsd_m: float | None) -> dict[str, float]:
-    """The images whose ground sampling distance at the centre is coarser than
-    ``max_gsd_m`` (:func:`damwatch.detect.gsd.frame_gsd_m`): name → GSD, metres a pixel.
-    An image whose GSD its metadata cannot tell (or that is no DJI image) is searched."""
-    if max_gsd_m is None:
-        return {}
-    out = {}
-    for f in files:
-        try:
-            gsd = frame_gsd_m(read_dji_metadata(f))
-        except ImageMetadataError:
-            continue
-        if gsd is not None and gsd > max_gsd_m:
-            out[f.name] = round(gsd, 4)
-    return out
 
 
 def record_detections(

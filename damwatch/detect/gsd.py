@@ -16,12 +16,15 @@ image's own metadata, with no reconstruction.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
+from pathlib import Path
 
 from damwatch.camera import CameraError
-from damwatch.ingest.dji import ImageMetadata
+from damwatch.errors import ImageMetadataError
+from damwatch.ingest.dji import ImageMetadata, read_dji_metadata
 from damwatch.sfm.priors import image_intrinsics
 
-__all__ = ["MIN_DEPRESSION_DEG", "frame_gsd_m"]
+__all__ = ["MIN_DEPRESSION_DEG", "frame_gsd_m", "too_coarse"]
 
 MIN_DEPRESSION_DEG = 5.0
 """Below this depression the axis meets flat ground too far out to tell a range from."""
@@ -48,3 +51,20 @@ def frame_gsd_m(meta: ImageMetadata) -> float | None:
     if depression < MIN_DEPRESSION_DEG:
         return None
     return meta.rel_alt_m / math.sin(math.radians(min(depression, 90.0))) / fx
+
+
+def too_coarse(images: Sequence[Path], max_gsd_m: float | None) -> dict[str, float]:
+    """The images coarser than ``max_gsd_m`` at their centre (:func:`frame_gsd_m`): file
+    name → GSD, metres a pixel (rounded to 0.1 mm). An image whose GSD its metadata cannot
+    tell, or that is no DJI image, is not among them (it is searched); ``None``: none."""
+    if max_gsd_m is None:
+        return {}
+    out = {}
+    for path in images:
+        try:
+            gsd = frame_gsd_m(read_dji_metadata(path))
+        except ImageMetadataError:
+            continue
+        if gsd is not None and gsd > max_gsd_m:
+            out[path.name] = round(gsd, 4)
+    return out
