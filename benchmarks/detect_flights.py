@@ -92,7 +92,7 @@ def look_alikes(synth: Any) -> dict[str, dict[str, np.ndarray]]:
     out = {}
     for cap in content.captures:
         zoom = cap.kind == "zoom"
-        cam = world.profile.zoom_camera(cap.focal_mm or 0.0) if zoom else world.profile.rgb_camera()
+        cam = world.profile.camera_for(cap)
         pose = Pose.from_gimbal(cap.center_m, cap.azimuth_deg, cap.pitch_deg, cap.roll_deg)
         boards = np.array([(u, v) for _, u, v in gcp_observations(content.scene, cam, pose, world.markers)])
         uv, _, front = (

@@ -102,6 +102,13 @@ class FlightProfile:
         zoom = h20t_zoom(focal_mm)
         return zoom.scaled(round(zoom.width * self.image_width / h20t_wide().width))
 
+    def camera_for(self, capture: Capture) -> Intrinsics:
+        """The camera a capture's RGB image is taken with: the zoom at its focal length for
+        a ``zoom`` shot, else the wide camera."""
+        if capture.kind == "zoom" and capture.focal_mm is not None:
+            return self.zoom_camera(capture.focal_mm)
+        return self.rgb_camera()
+
 
 PROFILES: dict[str, FlightProfile] = {
     "tiny": FlightProfile("tiny", 800, 320, 70.0, 0.75, 0.6, 45.0, -45.0, 2, 1.6, 2, 2, 160.0, 3, 2.0),

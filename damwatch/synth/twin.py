@@ -323,7 +323,7 @@ def render_epoch(
         pose = Pose.from_gimbal(cap.center_m, cap.azimuth_deg, cap.pitch_deg, cap.roll_deg)
         img_rng = seeded_rng(p.seed, _IMAGE, content.index, k)
         zoom = cap.kind == "zoom"
-        camera = world.profile.zoom_camera(cap.focal_mm or 0.0) if zoom else cam
+        camera = world.profile.camera_for(cap)
         # the flight's sun is the renderer's default; only the pixels round the people and
         # distractors (and their shadows) are supersampled, the rest are as one ray gives
         # them (a zoom frame's people are large: one ray a pixel)
