@@ -2,8 +2,9 @@
 # (a Prefect flow); the twin's detector images, the K-fold cross-validation, the model to
 # use and its scores on a held-out test set. Every stage runs a damwatch command and
 # params.yaml feeds both; `dvc repro` re-runs the stages whose inputs, params or code
-# changed (the code that computes a stage's outputs: the twin, the detector's modules;
-# not the orchestration in tasks/ and flows/, nor ONNX export). The detector's data, folds, weights and scores are small and kept in git
+# changed (the code that computes a stage's outputs: the twin's package, the detector's
+# package — as folders, so a new module is covered —; not the orchestration in tasks/ and
+# flows/). The detector's data, folds, weights and scores are small and kept in git
 # (cache: false), so a fresh clone has the shipped model and `dvc status` can check it.
 stages:
   synth:
@@ -36,28 +37,10 @@ stages:
     cmd: damwatch detect kfold --data data/detector/train --out data/models
     deps:
       - data/detector/train
-      - damwatch/detect/layers
-      - damwatch/detect/models
-      - damwatch/detect/model.py
-      - damwatch/detect/boxes.py
-      - damwatch/detect/assigner.py
-      - damwatch/detect/loss.py
-      - damwatch/detect/augment.py
-      - damwatch/detect/train.py
-      - damwatch/detect/fit.py
-      - damwatch/detect/data.py
-      - damwatch/detect/sources.py
-      - damwatch/detect/letterbox.py
-      - damwatch/detect/weights.py
-      - damwatch/detect/kfold.py
-      - damwatch/detect/evaluate.py
-      - damwatch/detect/metrics.py
-      - damwatch/detect/predict.py
-      - damwatch/detect/nms.py
-      - damwatch/detect/infer.py
-      - damwatch/detect/sliced.py
+      - damwatch/detect
     params:
       - detect.kfold
+      - detect.predict.iou_thres  # the folds' overlap suppression, as the pipeline's
       - params.yaml: &training  # what decides the weights (DetectParams.TRAINING_FIELDS)
           - detect.variant
           - detect.scale
@@ -99,27 +82,9 @@ stages:
       - data/detector/train
       - data/detector/val
       - data/models/kfold/kfold.json
-      - damwatch/detect/layers
-      - damwatch/detect/models
-      - damwatch/detect/model.py
-      - damwatch/detect/boxes.py
-      - damwatch/detect/assigner.py
-      - damwatch/detect/loss.py
-      - damwatch/detect/augment.py
-      - damwatch/detect/train.py
-      - damwatch/detect/fit.py
-      - damwatch/detect/data.py
-      - damwatch/detect/sources.py
-      - damwatch/detect/letterbox.py
-      - damwatch/detect/weights.py
-      - damwatch/detect/kfold.py
-      - damwatch/detect/evaluate.py
-      - damwatch/detect/metrics.py
-      - damwatch/detect/predict.py
-      - damwatch/detect/nms.py
-      - damwatch/detect/infer.py
-      - damwatch/detect/sliced.py
+      - damwatch/detect
     params:
+      - detect.predict.iou_thres  # the validation curve's overlap suppression
       - params.yaml: *training
     outs:
       - data/models/detector.safetensors:
@@ -138,26 +103,7 @@ stages:
       - data/models/detector.safetensors
       - data/models/detector.json
       - data/detector/test
-      - damwatch/detect/layers
-      - damwatch/detect/models
-      - damwatch/detect/model.py
-      - damwatch/detect/boxes.py
-      - damwatch/detect/assigner.py
-      - damwatch/detect/loss.py
-      - damwatch/detect/augment.py
-      - damwatch/detect/train.py
-      - damwatch/detect/fit.py
-      - damwatch/detect/data.py
-      - damwatch/detect/sources.py
-      - damwatch/detect/letterbox.py
-      - damwatch/detect/weights.py
-      - damwatch/detect/kfold.py
-      - damwatch/detect/evaluate.py
-      - damwatch/detect/metrics.py
-      - damwatch/detect/predict.py
-      - damwatch/detect/nms.py
-      - damwatch/detect/infer.py
-      - damwatch/detect/sliced.py
+      - damwatch/detect
     params:
       - detect.predict.iou_thres
       - detect.predict.max_det

@@ -843,36 +843,19 @@ def detect_evaluate(
 ) -> None:
     """Score a model on labelled images: P, R, F1, mAP50, mAP50-95, AP by person size."""
     from damwatch.atomic import write_json_atomic
-    from damwatch.detect.evaluate import evaluate_images, evaluation_doc, plot_pr_curve
-    from damwatch.detect.predict import ModelPredictor
+    from damwatch.detect.evaluate import evaluate_weights, plot_pr_curve
     from damwatch.detect.sources import read_dataset
-    from damwatch.detect.weights import load_model, model_hash, read_sidecar
-    from tasks.detect import EVAL_CONF
 
     params = _params(params_file)
     path = _weights(weights, params)
-    model, side = load_model(path), read_sidecar(path)
     dataset = read_dataset(_existing(data, "--data"), split=split)
-    p = params.detect.predict
     with _long_run(None, False, prefect=False):
-        ev = evaluate_images(
-            ModelPredictor(model, EVAL_CONF, p.iou_thres, p.max_det),
-            dataset.items,
-            imgsz=int(side["imgsz"]),
-            sliced=bool(sliced),
-            tile=p.tile,
-            overlap_ratio=p.overlap,
-            full_frame=p.full_frame,
-        )
+        ev, scores = evaluate_weights(path, dataset.items, params.detect.predict, sliced=bool(sliced))
     for f, reason in [*dataset.skipped, *ev.skipped.items()]:
         typer.echo(f"skipped: {f}: {reason}", err=True)
-    doc = evaluation_doc(ev.result) | {
+    doc = scores | {
         "weights": str(weights or params.detect.predict.weights),
-        "model": model_hash(path),
-        "variant": side.get("variant"),
-        "imgsz": side.get("imgsz"),
         "data": [str(d) for d in data],
-        "sliced": bool(sliced),
         "skipped": len(dataset.skipped) + len(ev.skipped),
     }
     write_json_atomic(doc, out)
@@ -880,7 +863,7 @@ def detect_evaluate(
     plot_pr_curve(
         ev.result,
         stem,
-        title=f"{side.get('variant')}-{side.get('scale')} on {', '.join(d.name for d in data)}",
+        title=f"{doc['variant']}-{doc['scale']} on {', '.join(d.name for d in data)}",
     )
     r = ev.result
     typer.echo(

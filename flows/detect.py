@@ -238,13 +238,13 @@ def kfold_flow(
     dataset = read_dataset(data)
     keys = image_keys([i.image for i in dataset.items], data)
     k, seed = p.detect.kfold.k, p.detect.kfold.seed
-    training = p.detect.kfold_training()
+    training, nms_iou = p.detect.kfold_training(), p.detect.predict.iou_thres
     folds = assign_folds(dataset.groups, k, seed)
     write_folds(models.folds, keys, dataset.groups, folds, k, seed)
     fold_indices(folds, k)  # every fold has images
     rows = []
     for fold in range(k):
-        res = train_task(list(data), models.folds, fold, training, str(cache))
+        res = train_task(list(data), models.folds, fold, training, str(cache), nms_iou=nms_iou)
         rows.append(
             {"fold": fold, "n_train": res["n_train"], "n_validate": res["n_validate"]} | res["validation"]
         )
@@ -281,7 +281,15 @@ def train_flow(
     p = params or Params()
     models = DetectorModels(out)
     cache = cache_root or out / ".cache"
-    res = train_task(list(data), None, None, p.detect.training(), str(cache), list(val) if val else None)
+    res = train_task(
+        list(data),
+        None,
+        None,
+        p.detect.training(),
+        str(cache),
+        list(val) if val else None,
+        nms_iou=p.detect.predict.iou_thres,
+    )
     side = read_sidecar(res["weights"])
     if models.kfold.is_file():
         cv = json.loads(models.kfold.read_text(encoding="utf-8"))
@@ -321,10 +329,8 @@ def ablation_flow(
 
     import torch
 
-    from damwatch.detect.evaluate import evaluate_images, evaluation_doc
-    from damwatch.detect.predict import ModelPredictor
+    from damwatch.detect.evaluate import evaluate_weights
     from damwatch.detect.weights import load_model
-    from tasks.detect import EVAL_CONF
 
     p = params or Params()
     cache = cache_root or out.parent / ".cache"
@@ -334,20 +340,17 @@ def ablation_flow(
     for variant, box_loss in configs:
         training = p.detect.training() | {"variant": variant, "box_loss": box_loss}
         t0 = time.perf_counter()
-        res = train_task(list(data), None, None, training, str(cache))
-        model = load_model(res["weights"])
-        ev = evaluate_images(
-            ModelPredictor(model, EVAL_CONF, p.detect.predict.iou_thres), test_set.items, imgsz=p.detect.imgsz
-        )
+        res = train_task(list(data), None, None, training, str(cache), nms_iou=p.detect.predict.iou_thres)
+        _, scores = evaluate_weights(res["weights"], test_set.items, p.detect.predict)
         rows.append(
             {
                 "variant": variant,
                 "box_loss": box_loss,
-                "parameters": sum(t.numel() for t in model.parameters()),
+                "parameters": sum(t.numel() for t in load_model(res["weights"]).parameters()),
                 "seconds": round(time.perf_counter() - t0, 1),
                 "final_loss": res["history"][-1]["loss"],
             }
-            | evaluation_doc(ev.result)
+            | scores
         )
     base = rows[0]["map50"] if rows else None
     for r in rows:

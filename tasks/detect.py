@@ -18,13 +18,12 @@ from damwatch.atomic import write_json_atomic
 from damwatch.damconfig import FenceZone
 from damwatch.detect.backend import load_detector
 from damwatch.detect.data import load_image, read_folds
-from damwatch.detect.evaluate import evaluate_images, evaluation_doc
+from damwatch.detect.evaluate import evaluate_weights, evaluation_doc
 from damwatch.detect.fit import fit_detector
 from damwatch.detect.infer import predict_image
 from damwatch.detect.kfold import image_keys
-from damwatch.detect.predict import ModelPredictor
 from damwatch.detect.sources import read_dataset
-from damwatch.detect.weights import load_model, read_sidecar
+from damwatch.detect.weights import read_sidecar
 from damwatch.detect.zones import frame_tiles_to_search, zone_outlines
 from damwatch.errors import ConfigError, ImageMetadataError, InputFileError
 from damwatch.fence.zones import Fence
@@ -36,9 +35,6 @@ from tasks.retry import RETRY_TRANSIENT
 from tasks.surface import surface_model
 
 __all__ = ["detect_task", "detect_workdir", "train_task", "zone_tiles_task"]
-
-EVAL_CONF = 0.001
-"""Score threshold when scoring a model (the whole PR curve, as COCO evaluates)."""
 
 
 def detect_workdir(cache_root: Path, stage: str, inputs: dict[str, Any]) -> Path:
@@ -148,11 +144,14 @@ def train_task(
     training: dict[str, Any],
     cache_root: str,
     val: list[Path] | None = None,
+    *,
+    nms_iou: float,
 ) -> dict[str, Any]:
     """Train one model: on every image of ``data``, or (``fold`` given) on the images the
     saved assignment ``folds_file`` puts in other folds, scored on fold ``fold``'s. With
     ``val`` (datasets), the weights are scored on them after every epoch (the validation
-    curve in ``metrics.csv``).
+    curve in ``metrics.csv``). Both scorings suppress overlaps at ``nms_iou``
+    (``detect.predict.iou_thres``, as the pipeline runs the model).
 
     The key holds the datasets' and the assignment's contents, the fold, the training
     values (:meth:`DetectParams.training`) and this module's code; a killed run resumes
@@ -182,7 +181,14 @@ def train_task(
         train_items = [i for i, k in zip(dataset.items, keys, strict=True) if fold_of[k] != fold]
         val_items = [i for i, k in zip(dataset.items, keys, strict=True) if fold_of[k] == fold]
     label = "all" if fold is None else f"fold{fold}"
-    inputs = {"data": data, "folds_file": folds_file, "fold": fold, "training": training, "val": val}
+    inputs = {
+        "data": data,
+        "folds_file": folds_file,
+        "fold": fold,
+        "training": training,
+        "val": val,
+        "nms_iou": nms_iou,
+    }
     workdir = detect_workdir(Path(cache_root), f"train-{label}", inputs)
     resume = (workdir / "last.safetensors").is_file() and (workdir / "last.json").is_file()
     result = fit_detector(
@@ -194,11 +200,11 @@ def train_task(
         extra={"fold": fold},
         stage=f"train {label}",
         val_items=read_dataset(val).items if val else (),
+        iou_thres=nms_iou,
     )
     validation = None
     if val_items:
-        model = load_model(result.weights)
-        ev = evaluate_images(ModelPredictor(model, EVAL_CONF, 0.7), val_items, imgsz=params.imgsz)
+        ev, _ = evaluate_weights(result.weights, val_items, PredictParams(iou_thres=nms_iou))
         validation = evaluation_doc(ev.result) | {"skipped": ev.skipped}
         write_json_atomic(validation, workdir / "validation.json")
     return {

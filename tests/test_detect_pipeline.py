@@ -16,12 +16,14 @@ import torch
 
 from damwatch import store
 from damwatch.detect.data import LabelledImage
-from damwatch.detect.evaluate import evaluate_images, evaluation_doc, labels_px
+from damwatch.detect.evaluate import EVAL_CONF, evaluate_images, evaluate_weights, evaluation_doc, labels_px
 from damwatch.detect.kfold import fold_indices, image_keys, summarise_folds
 from damwatch.detect.model import build_model
 from damwatch.detect.output import DETECTION_COLUMNS, detections_frame
-from damwatch.detect.weights import model_hash, resolve_weights, state_tensors, write_tensors
+from damwatch.detect.predict import ModelPredictor
+from damwatch.detect.weights import load_model, model_hash, resolve_weights, state_tensors, write_tensors
 from damwatch.errors import ConfigError, InputFileError
+from damwatch.params import PredictParams
 from tests.test_cli import damwatch
 
 SIZE = 64
@@ -164,6 +166,21 @@ def test_weights_are_found_here_then_where_damwatch_lies(
     assert model_hash(w) == model_hash(tmp_path / "m.safetensors") and len(model_hash(w)) == 16
 
 
+def test_a_model_is_scored_with_the_pipeline_s_overlap_suppression(tmp_path: Path) -> None:
+    """evaluate_weights runs the model at ``detect.predict``'s NMS IoU (K-fold validation,
+    the ablation and ``detect evaluate`` all score through it) and says which it used."""
+    weights = random_weights(tmp_path / "w.safetensors")
+    items = _write_yolo(tmp_path / "data", [[(0.5, 0.5, 0.25, 0.5)], [(0.3, 0.3, 0.2, 0.4)]])
+    tight, doc = evaluate_weights(weights, items, PredictParams(iou_thres=0.1, max_det=50))
+    loose, _ = evaluate_weights(weights, items, PredictParams(iou_thres=0.9, max_det=50))
+    assert doc["nms_iou"] == 0.1 and doc["model"] == model_hash(weights)
+    assert (doc["variant"], doc["scale"], doc["imgsz"], doc["sliced"]) == ("yolov8", "n", SIZE, False)
+    assert sum(map(len, tight.predictions)) < sum(map(len, loose.predictions))
+    by_hand = evaluate_images(ModelPredictor(load_model(weights), EVAL_CONF, 0.1, 50), items, imgsz=SIZE)
+    assert all(torch.equal(a, b) for a, b in zip(tight.predictions, by_hand.predictions, strict=True))
+    assert doc["map50"] == evaluation_doc(by_hand.result)["map50"]
+
+
 def test_detect_predict_and_evaluate_as_a_user_runs_them(tmp_path: Path) -> None:
     weights = random_weights(tmp_path / "w.safetensors")
     data = tmp_path / "data"
@@ -203,6 +220,7 @@ def test_detect_predict_and_evaluate_as_a_user_runs_them(tmp_path: Path) -> None
     for key in ("precision", "recall", "f1", "map50", "map50_95", "ap50_tiny", "ap50_small", "ap50_large"):
         assert key in doc and (doc[key] is None or 0.0 <= doc[key] <= 1.0)
     assert (doc["n_images"], doc["n_boxes"]) == (3, 2)
+    assert doc["nms_iou"] == 0.7 and doc["model"] == model_hash(weights) and doc["skipped"] == 1
     assert (tmp_path / "E_pr.png").is_file() and (tmp_path / "E_pr.svg").is_file()
 
 

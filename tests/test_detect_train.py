@@ -15,7 +15,14 @@ import torch
 from damwatch.detect.augment import Augmenter
 from damwatch.detect.model import build_model
 from damwatch.detect.train import EMA, batch_order, lr_factor, train
-from damwatch.detect.weights import load_model, read_tensors, write_tensors
+from damwatch.detect.weights import (
+    FORMAT,
+    load_model,
+    read_json_sidecar,
+    read_sidecar,
+    read_tensors,
+    write_tensors,
+)
 from damwatch.errors import ConfigError, InputFileError
 from damwatch.params import DetectParams
 
@@ -134,6 +141,22 @@ def test_weights_load_only_into_their_model(tmp_path: Path) -> None:
         load_model(bad)
     with pytest.raises(InputFileError, match="no sidecar"):
         load_model(tmp_path / "none.safetensors")
+
+
+def test_one_sidecar_reader_names_the_file_and_what_is_wrong(tmp_path: Path) -> None:
+    weights = tmp_path / "m.safetensors"
+    side = weights.with_suffix(".json")
+    side.write_text(json.dumps({"format": FORMAT, "imgsz": 64}))
+    assert read_sidecar(weights) == {"format": FORMAT, "imgsz": 64}
+    assert read_json_sidecar(side, FORMAT, "x", "y")["imgsz"] == 64
+    with pytest.raises(InputFileError, match=r"m\.json.*expected format 'damwatch-onnx"):
+        read_json_sidecar(side, "damwatch-onnx-1", "the ONNX file", "NAME.onnx.json")
+    side.write_text("{not json")
+    with pytest.raises(InputFileError, match="cannot read the sidecar of the weights"):
+        read_sidecar(weights)
+    side.write_text("[1, 2]")
+    with pytest.raises(InputFileError, match="not the sidecar of the weights"):
+        read_sidecar(weights)
 
 
 def test_training_input_checks() -> None:

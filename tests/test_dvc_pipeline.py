@@ -155,7 +155,8 @@ def test_the_shipped_detector_is_what_the_lock_says(tmp_path: Path) -> None:
 
 
 def test_the_training_params_are_those_dvc_watches() -> None:
-    """The train and kfold stages list exactly the values that decide the weights."""
+    """The train and kfold stages list exactly the values that decide the weights, and the
+    overlap suppression their scores (the folds', the validation curve's) are made with."""
     from damwatch.params import DetectParams
 
     spec = yaml.safe_load((REPO / "dvc.yaml").read_text())["stages"]
@@ -164,13 +165,18 @@ def test_the_training_params_are_those_dvc_watches() -> None:
         listed = set()
         for entry in spec[stage]["params"]:
             listed |= set(entry["params.yaml"]) if isinstance(entry, dict) else {entry}
-        assert listed - {"detect.kfold"} == want, stage
+        assert listed - {"detect.kfold"} == want | {"detect.predict.iou_thres"}, stage
 
 
 def test_the_detector_stages_watch_the_same_code() -> None:
-    """kfold, train and evaluate depend on one list of the detector's modules (written out
-    in each: DVC takes no list inside a list), and every module there exists."""
+    """kfold, train and evaluate depend on the detector's package as a folder (a module
+    added there is covered), and the twin's detector images on the twin's."""
     spec = yaml.safe_load((REPO / "dvc.yaml").read_text())["stages"]
-    code = [{d for d in spec[s]["deps"] if d.startswith("damwatch/")} for s in ("kfold", "train", "evaluate")]
-    assert code[0] == code[1] == code[2] and len(code[0]) > 10
-    assert all((REPO / d).exists() for d in code[0])
+    for stage, package in [
+        ("kfold", "detect"),
+        ("train", "detect"),
+        ("evaluate", "detect"),
+        ("detector_data", "synth"),
+    ]:
+        code = {d for d in spec[stage]["deps"] if d.startswith("damwatch/")}
+        assert code == {f"damwatch/{package}"} and (REPO / "damwatch" / package).is_dir(), stage

@@ -69,7 +69,13 @@ def test_kfold_then_train(data: Path, tmp_path: Path) -> None:
     from tasks.detect import train_task
 
     state = train_task(
-        [data / "train"], None, None, params.detect.training(), str(models.path / ".cache"), return_state=True
+        [data / "train"],
+        None,
+        None,
+        params.detect.training(),
+        str(models.path / ".cache"),
+        nms_iou=params.detect.predict.iou_thres,
+        return_state=True,
     )
     assert state.name == "Cached"
     from damwatch.detect.weights import read_tensors

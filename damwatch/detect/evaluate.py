@@ -26,10 +26,24 @@ from damwatch.detect.boxes import xywh2xyxy
 from damwatch.detect.data import LabelledImage, load_image
 from damwatch.detect.infer import predict_image
 from damwatch.detect.metrics import EvalResult, evaluate
+from damwatch.detect.predict import ModelPredictor
 from damwatch.detect.sliced import Predictor
+from damwatch.detect.weights import load_model, model_hash, read_sidecar
 from damwatch.errors import InputFileError
+from damwatch.params import PredictParams
 
-__all__ = ["DatasetEvaluation", "evaluate_images", "evaluation_doc", "labels_px", "plot_pr_curve"]
+__all__ = [
+    "EVAL_CONF",
+    "DatasetEvaluation",
+    "evaluate_images",
+    "evaluate_weights",
+    "evaluation_doc",
+    "labels_px",
+    "plot_pr_curve",
+]
+
+EVAL_CONF = 0.001
+"""Score threshold when scoring a model: the whole PR curve, as COCO evaluates."""
 
 
 def labels_px(item: LabelledImage, width: int, height: int) -> Tensor:
@@ -112,6 +126,46 @@ def evaluate_images(
         if on_image is not None:
             on_image(item.image.name)
     return DatasetEvaluation(evaluate(preds, gts), preds, gts, files, skipped)
+
+
+def evaluate_weights(
+    weights: str | Path,
+    items: Sequence[LabelledImage],
+    predict: PredictParams,
+    *,
+    sliced: bool = False,
+    on_image: Callable[[str], None] | None = None,
+) -> tuple[DatasetEvaluation, dict[str, Any]]:
+    """Score the model in ``weights`` on ``items`` as ``predict`` runs it (its NMS IoU,
+    ``max_det`` and, ``sliced``, its tiles; every score from :data:`EVAL_CONF`).
+
+    Returns
+    -------
+    DatasetEvaluation, dict
+        The evaluation, and its report: :func:`evaluation_doc` with the model's hash,
+        ``variant``, ``scale``, ``imgsz`` (its input side, px), ``sliced`` and ``nms_iou``.
+    """
+    model, side = load_model(weights), read_sidecar(weights)
+    imgsz = int(side["imgsz"])
+    ev = evaluate_images(
+        ModelPredictor(model, EVAL_CONF, predict.iou_thres, predict.max_det),
+        items,
+        imgsz=imgsz,
+        sliced=sliced,
+        tile=predict.tile,
+        overlap_ratio=predict.overlap,
+        full_frame=predict.full_frame,
+        on_image=on_image,
+    )
+    doc = evaluation_doc(ev.result) | {
+        "model": model_hash(weights),
+        "variant": side.get("variant"),
+        "scale": side.get("scale"),
+        "imgsz": imgsz,
+        "sliced": sliced,
+        "nms_iou": predict.iou_thres,
+    }
+    return ev, doc
 
 
 def _finite(v: float) -> float | None:

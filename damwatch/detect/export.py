@@ -53,7 +53,7 @@ from damwatch.detect.layers.head import make_anchors
 from damwatch.detect.layers.odconv import ODConv2d
 from damwatch.detect.model import DetectionModel
 from damwatch.detect.nms import non_max_suppression
-from damwatch.detect.weights import load_model, read_sidecar
+from damwatch.detect.weights import load_model, read_json_sidecar, read_sidecar
 from damwatch.errors import ConfigError, DamwatchError, InputFileError
 
 __all__ = [
@@ -145,18 +145,9 @@ def read_onnx_sidecar(path: str | Path) -> dict[str, Any]:
     InputFileError
         It is missing, not JSON or not a damwatch ONNX sidecar.
     """
-    side = onnx_sidecar_path(path)
-    try:
-        doc = json.loads(side.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise InputFileError(
-            side, "no sidecar beside the ONNX file (NAME.onnx.json next to NAME.onnx)"
-        ) from None
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise InputFileError(side, f"cannot read the ONNX sidecar: {exc}") from None
-    if not isinstance(doc, dict) or doc.get("format") != ONNX_FORMAT:
-        raise InputFileError(side, f"not a damwatch ONNX sidecar (expected format {ONNX_FORMAT!r})")
-    return doc
+    return read_json_sidecar(
+        onnx_sidecar_path(path), ONNX_FORMAT, "the ONNX file", "NAME.onnx.json next to NAME.onnx"
+    )
 
 
 # ---------------------------------------------------------------- the traced model

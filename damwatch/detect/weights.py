@@ -31,6 +31,7 @@ __all__ = [
     "FORMAT",
     "load_model",
     "model_hash",
+    "read_json_sidecar",
     "read_sidecar",
     "read_tensors",
     "resolve_weights",
@@ -64,17 +65,35 @@ def read_sidecar(path: str | Path) -> dict[str, Any]:
     InputFileError
         It is missing, not JSON or not a damwatch detector's.
     """
-    side = sidecar_path(path)
+    return read_json_sidecar(sidecar_path(path), FORMAT, "the weights", "NAME.json next to NAME.safetensors")
+
+
+def read_json_sidecar(side: Path, fmt: str, what: str, layout: str) -> dict[str, Any]:
+    """A JSON sidecar whose ``format`` must be ``fmt`` (the weights' or an export's).
+
+    Parameters
+    ----------
+    side
+        The sidecar file.
+    fmt
+        Its expected ``format`` value.
+    what, layout
+        For the messages: whose sidecar it is (``"the weights"``) and where it belongs
+        (``"NAME.json next to NAME.safetensors"``).
+
+    Raises
+    ------
+    InputFileError
+        It is missing, not JSON or of another format.
+    """
     try:
         doc = json.loads(side.read_text(encoding="utf-8"))
     except FileNotFoundError:
-        raise InputFileError(
-            side, "no sidecar beside the weights (NAME.json next to NAME.safetensors)"
-        ) from None
+        raise InputFileError(side, f"no sidecar beside {what} ({layout})") from None
     except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise InputFileError(side, f"cannot read the weights' sidecar: {exc}") from None
-    if not isinstance(doc, dict) or doc.get("format") != FORMAT:
-        raise InputFileError(side, f"not a damwatch detector sidecar (expected format {FORMAT!r})")
+        raise InputFileError(side, f"cannot read the sidecar of {what}: {exc}") from None
+    if not isinstance(doc, dict) or doc.get("format") != fmt:
+        raise InputFileError(side, f"not the sidecar of {what} (expected format {fmt!r})")
     return doc
 
 
