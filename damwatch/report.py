@@ -26,6 +26,7 @@ from numpy.typing import NDArray
 from damwatch.damconfig import DamConfig
 from damwatch.dataset import EpochData, EpochRun, InspectionOutputs
 from damwatch.plots import figure
+from damwatch.run_summary import stage_rows
 
 __all__ = ["MAX_3D_POINTS", "MAX_THUMBNAILS", "render_report", "write_report"]
 
@@ -63,9 +64,10 @@ def _img(data: bytes, alt: str, width: int | None = None) -> str:
 
 
 def _table(frame: pd.DataFrame, digits: int = 3) -> str:
+    """An HTML table; floats to ``digits`` decimals, a column with no value at all left out."""
     if frame.empty:
         return "<p class=note>none</p>"
-    shown = frame.copy()
+    shown = frame.dropna(axis=1, how="all").copy()
     for c in shown.columns:
         if pd.api.types.is_float_dtype(shown[c]):
             shown[c] = shown[c].map(lambda v: "" if pd.isna(v) else f"{v:.{digits}f}")
@@ -73,11 +75,7 @@ def _table(frame: pd.DataFrame, digits: int = 3) -> str:
 
 
 def _stages(summary: dict[str, Any]) -> str:
-    rows = []
-    for name, stage in summary["stages"].items():
-        extra = {k: v for k, v in stage.items() if k not in ("status", "note", "error")}
-        detail = stage.get("error") or stage.get("note") or ", ".join(f"{k}: {v}" for k, v in extra.items())
-        rows.append({"stage": name, "status": stage["status"], "detail": str(detail)})
+    rows = [{"stage": n, "status": st, "detail": d} for n, st, d in stage_rows(summary)]
     return _table(pd.DataFrame(rows))
 
 

@@ -19,6 +19,7 @@ import typer
 
 from damwatch.dataset import LOG_NAME, LocaliseOutputs, SfmOutputs
 from damwatch.errors import DamwatchError
+from damwatch.run_summary import stage_rows
 
 app = typer.Typer(
     name="damwatch",
@@ -1076,13 +1077,8 @@ def run_inspection(
             else f"{s['status']} in {s['seconds']:.0f} s"
         )
         typer.echo(f"{cfg.name} {s['epoch']}: {took}; transform: {s['transform_source']}")
-        for name, stage in s["stages"].items():
-            figures = {k: v for k, v in stage.items() if k not in ("status", "note", "error", "seconds")}
-            shown = ", ".join(
-                f"{k} {v:.3f}" if isinstance(v, float) else f"{k} {v}" for k, v in figures.items()
-            )
-            detail = stage.get("error") or stage.get("note") or shown or f"{stage.get('seconds', '?')} s"
-            typer.echo(f"  {name:<9} {stage['status']:<8} {detail}"[:200])
+        for name, status, detail in stage_rows(s):
+            typer.echo(f"  {name:<9} {status:<8} {detail}")
         if s["status"] != "complete":
             partial.append(s["epoch"])
     typer.echo(

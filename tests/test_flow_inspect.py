@@ -185,6 +185,7 @@ def test_damwatch_run_killed_at_three_stages_then_run_again(
     )
     assert last.returncode == 0, last.stdout + last.stderr
     assert json.loads(run.summary.read_text())["status"] == "complete"
+    assert "images registered" in last.stdout and "fence alert" in last.stdout  # the stages in words
     # the killed first run's server was ended by the last run, which ended its own too
     assert len(servers) == 1 and not [pid for pid in servers if alive(pid)]
     assert list(records.glob("*.json")) == []
