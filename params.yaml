@@ -273,3 +273,6 @@ detect:                     # pedestrian detector (issues 12, 24); the shipped m
     zone_tiles_only: true   # inspections: search only tiles that can show a fence zone (pose + surface)
     max_gsd_m: 0.06         # search only frames this fine at their centre, m/px (shoulders >= 8 px); null: all
     backend: torch          # or onnxruntime: exported once, checked against torch, faster on CPU
+
+demo:                       # damwatch demo: the main job on the twin (synth's values)
+  flights: 3                # flights a month apart: the trends and epoch comparison follow them

@@ -19,6 +19,7 @@ from damwatch.errors import ConfigError
 
 __all__ = [
     "CompareParams",
+    "DemoParams",
     "DetectParams",
     "DetectorDataParams",
     "FenceParams",
@@ -1110,6 +1111,20 @@ DetectParams.TRAINING_FIELDS = tuple(
 )
 
 
+class DemoParams(_Section):
+    """``demo:`` — ``damwatch demo``: the main job, run on the digital twin.
+
+    Attributes
+    ----------
+    flights
+        Flights (epochs) of the demo's twin, a month apart, so that the seepage trend and
+        the epoch-to-epoch comparison have something to follow; the twin is otherwise
+        ``synth``'s (whose ``epochs`` is what ``damwatch synth`` writes).
+    """
+
+    flights: int = Field(3, ge=1, le=20)
+
+
 class Params(_Section):
     """All of ``params.yaml``; every section has defaults."""
 
@@ -1123,6 +1138,7 @@ class Params(_Section):
     trend: TrendParams = TrendParams()
     compare: CompareParams = CompareParams()
     detect: DetectParams = DetectParams()
+    demo: DemoParams = DemoParams()
 
     _source: str | None = PrivateAttr(default=None)
 

@@ -39,10 +39,6 @@ __all__ = ["run_demo"]
 _FITS = {"transform": "UAV-based", "transform_gcp": "GCP-only"}
 
 
-DEMO_EPOCHS = 3
-"""Flights of the demo's twin (``synth.epochs`` is what ``damwatch synth`` writes)."""
-
-
 def _twin(out: DemoOutputs, synth: SynthParams) -> tuple[dict[str, Any], bool]:
     """The demo's twin: written once, reused while its params and the twin's code are the same.
 
@@ -64,7 +60,7 @@ def run_demo(out: DemoOutputs, params: Params) -> list[str]:
     """Run the demo under ``out``; return the summary lines it prints."""
     out.path.mkdir(parents=True, exist_ok=True)
     twin = out.twin
-    summary, reused = _twin(out, params.synth.model_copy(update={"epochs": DEMO_EPOCHS}))
+    summary, reused = _twin(out, params.synth.model_copy(update={"epochs": params.demo.flights}))
     dam = InspectionOutputs(out.results, load_dam_config(twin.dam_config).name)
     inspections = [inspect_flow(twin.dam_config, e, out.results, params) for e in summary["epochs"]]
     epoch = twin.epoch(summary["epochs"][0])
