@@ -45,8 +45,8 @@ demo: $(STAMP)
 	$(BIN)/damwatch demo --out $(DEMO_OUT)
 
 lint: $(STAMP)
-	$(BIN)/ruff check damwatch tasks flows tests benchmarks
-	$(BIN)/ruff format --check damwatch tasks flows tests benchmarks
+	$(BIN)/ruff check damwatch tasks flows cli tests benchmarks
+	$(BIN)/ruff format --check damwatch tasks flows cli tests benchmarks
 
 typecheck: $(STAMP)
 	$(BIN)/mypy

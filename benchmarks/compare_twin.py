@@ -44,7 +44,7 @@ RESULTS = Path("benchmarks/results")
 
 def _damwatch(*args: str) -> float:
     t0 = time.perf_counter()
-    subprocess.run([sys.executable, "-m", "flows.cli", *args], check=True)
+    subprocess.run([sys.executable, "-m", "cli", *args], check=True)
     return time.perf_counter() - t0
 
 

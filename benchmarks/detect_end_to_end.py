@@ -36,6 +36,7 @@ import numpy as np
 import pandas as pd
 from _common import machine, write_result
 
+from cli.prefect_server import configure_prefect, prefect_server
 from damwatch.damconfig import load_dam_config
 from damwatch.dataset import DamData, LocaliseOutputs
 from damwatch.detect.score import match_flight, recall_by_size
@@ -43,7 +44,6 @@ from damwatch.detect.weights import model_hash, read_sidecar, resolve_weights
 from damwatch.fence.zones import Fence
 from damwatch.params import load_params
 from damwatch.synth.twin import label_owners, write_twin
-from flows.prefect_server import configure_prefect, prefect_server
 
 os.environ.setdefault("PREFECT_HOME", tempfile.mkdtemp(prefix="damwatch-prefect-"))
 configure_prefect()

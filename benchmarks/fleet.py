@@ -433,18 +433,18 @@ def bench_flow(work: Path) -> dict[str, Any]:
     import asyncio
     from datetime import UTC, datetime
 
-    from flows.prefect_server import configure_prefect
+    from cli.prefect_server import configure_prefect
 
     if "prefect" not in sys.modules:  # a Prefect home of its own: its cache starts empty
         os.environ["PREFECT_HOME"] = str(work / "prefect-home")
         shutil.rmtree(work / "prefect-home", ignore_errors=True)
     configure_prefect()
 
+    from cli.prefect_server import prefect_server
     from damwatch.dataset import DamData
     from damwatch.params import Params, SynthParams
     from damwatch.synth.twin import write_twin
     from flows.inspect import inspect_flow
-    from flows.prefect_server import prefect_server
 
     twin = work / "twin"
     if not DamData(twin).dam_config.is_file():

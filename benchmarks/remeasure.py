@@ -28,6 +28,7 @@ from typing import Any
 import pandas as pd
 from _common import machine, write_result
 
+from cli.prefect_server import configure_prefect, prefect_server
 from damwatch.damconfig import load_dam_config
 from damwatch.dataset import DamData, EpochData, SfmOutputs
 from damwatch.fence.zones import Fence
@@ -35,7 +36,6 @@ from damwatch.params import Params, load_params
 from damwatch.synth.remeasure import remeasurement_report
 from damwatch.synth.twin import label_owners, write_twin
 from damwatch.transform.io import read_transform
-from flows.prefect_server import configure_prefect, prefect_server
 
 SUMMARY_KEYS = (
     "mean_abs_dxy_m",

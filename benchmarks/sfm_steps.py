@@ -1,6 +1,6 @@
 """Wall time per image of each SfM step (extraction, matching, mapping) on twin flights.
 
-For each profile, takes (or first writes, with ``python -m flows.cli synth``) a twin under
+For each profile, takes (or first writes, with ``python -m cli synth``) a twin under
 ``--data/<profile>``, reconstructs its first epoch with :func:`damwatch.sfm.reconstruct.reconstruct`
 from the RGB JPEGs and GNSS priors (the metadata's RTK antenna position projected with the
 dam's CRS, plus the lever arm turned by the grid heading), and reports seconds per image
@@ -45,7 +45,7 @@ def ensure_twin(data: Path, profile: str, seed: int) -> Path:
     if DamData(twin).truth.synth.is_file():
         return twin
     print(f"writing the {profile} twin into {twin} (minutes for 'small')", flush=True)
-    cmd = [sys.executable, "-m", "flows.cli", "synth", "--profile", profile, "--seed", str(seed)]
+    cmd = [sys.executable, "-m", "cli", "synth", "--profile", profile, "--seed", str(seed)]
     subprocess.run([*cmd, "--out", str(twin), "--quiet"], check=True)
     return twin
 

@@ -24,6 +24,7 @@ from typing import Any
 import numpy as np
 from _common import centre_errors, machine, write_result
 
+from cli.prefect_server import configure_prefect, prefect_server
 from damwatch.dataset import DamData, EpochData, SfmOutputs
 from damwatch.ingest.cameras import read_cameras
 from damwatch.params import Params, SensorParams, load_params
@@ -31,7 +32,6 @@ from damwatch.sfm.gcps import read_gcp_table
 from damwatch.sfm.observations import gcp_observations, marker_names
 from damwatch.synth.truth import read_true_cameras
 from damwatch.synth.twin import write_twin
-from flows.prefect_server import configure_prefect, prefect_server
 
 os.environ.setdefault("PREFECT_HOME", tempfile.mkdtemp(prefix="damwatch-prefect-"))
 configure_prefect()

@@ -1,4 +1,4 @@
-"""How long work tells anyone listening how far it has got, without knowing who listens.
+"""Progress of long loops, reported to whoever listens (the CLI's display), if anyone.
 
 The core calls :func:`advance` inside its long loops (images rendered, images located);
 nothing happens unless a front end (the CLI's progress display) has installed a

@@ -216,7 +216,14 @@ def write_fence_outputs(fenced: dict[str, pd.DataFrame], out: LocaliseOutputs) -
     by = alerts.groupby(["rule", "status"]).size() if len(alerts) else pd.Series(dtype=int)
     return {
         "alerts": len(alerts),
-        "alerts_by_rule": {f"{r}/{s}": int(n) for (r, s), n in by.items()},
+        "alerts_by_rule": {
+            f"{r}/{s}": int(n)
+            for r, s, n in zip(
+                by.index.get_level_values(0), by.index.get_level_values(1), by.to_numpy(), strict=True
+            )
+        }
+        if len(by)
+        else {},
         "dwell_records": len(dwell),
         "hotspot_cells": len(hotspots),
     }

@@ -36,7 +36,7 @@ def task_runner(dask: str | None) -> Any:
         from prefect.task_runners import ThreadPoolTaskRunner
 
         return ThreadPoolTaskRunner(max_workers=os.cpu_count() or 1)
-    from prefect_dask import DaskTaskRunner
+    from prefect_dask.task_runners import DaskTaskRunner
 
     if dask == "local":
         return DaskTaskRunner(

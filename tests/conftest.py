@@ -12,7 +12,7 @@ from typing import Any
 
 import pytest
 
-from flows.prefect_server import configure_prefect
+from cli.prefect_server import configure_prefect
 
 # Before anything imports prefect: a throw-away home, damwatch's settings, quiet logs.
 os.environ["PREFECT_HOME"] = tempfile.mkdtemp(prefix="damwatch-prefect-")

@@ -21,7 +21,7 @@ def damwatch(*args: str, cwd: Path | None = None) -> subprocess.CompletedProcess
     """Run the CLI in a neutral folder (no ./params.yaml) unless told otherwise."""
     cwd = cwd or Path(tempfile.gettempdir())
     return subprocess.run(
-        [sys.executable, "-m", "flows.cli", *args],
+        [sys.executable, "-m", "cli", *args],
         capture_output=True,
         text=True,
         cwd=cwd,

@@ -10,17 +10,17 @@ from pathlib import Path
 
 import pytest
 
+from cli.console import run_console
 from damwatch.params import PairsParams, SynthParams
 from damwatch.progress import listening
 from damwatch.synth.write import write_pairs_dataset
-from flows.console import run_console
 
 COLMAP_LINE = "I20261216 17:09:09.620094 1404 feature_extraction.cc:270] Processed file [3/25]"
 
 
 def _cli(args: list[str], env: dict[str, str], cwd: Path) -> subprocess.CompletedProcess[str]:
     return subprocess.run(
-        [sys.executable, "-m", "flows.cli", *args],
+        [sys.executable, "-m", "cli", *args],
         capture_output=True,
         text=True,
         cwd=cwd,

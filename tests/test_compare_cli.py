@@ -22,7 +22,7 @@ OFFSET = np.array([0.0, 0.0, 300.0])
 
 def damwatch(*args: str, cwd: Path) -> subprocess.CompletedProcess[str]:
     return subprocess.run(
-        [sys.executable, "-m", "flows.cli", *args],
+        [sys.executable, "-m", "cli", *args],
         capture_output=True,
         text=True,
         cwd=cwd,

@@ -18,7 +18,7 @@ import yaml
 REPO = Path(__file__).resolve().parents[1]
 pytestmark = pytest.mark.flow
 DETECTOR_STAGES = ("detector_data", "kfold", "train", "evaluate")
-CODE = ("damwatch", "tasks", "flows")  # the stages' code dependencies
+CODE = ("damwatch", "tasks", "flows", "cli")  # the stages' code dependencies
 
 
 FLOAT_OUTS = ("transform",)

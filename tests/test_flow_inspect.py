@@ -32,7 +32,7 @@ EPOCH = "2024-05-06"
 
 def _cli(*args: str, cwd: Path, **env: str) -> subprocess.CompletedProcess[str]:
     return subprocess.run(
-        [sys.executable, "-m", "flows.cli", *args],
+        [sys.executable, "-m", "cli", *args],
         capture_output=True,
         text=True,
         cwd=cwd,
@@ -151,7 +151,7 @@ def test_damwatch_run_killed_at_three_stages_then_run_again(
     cmd = [
         sys.executable,
         "-m",
-        "flows.cli",
+        "cli",
         "run",
         "--dam",
         name,
@@ -403,7 +403,7 @@ def test_a_served_deployment_runs_on_a_real_prefect_server(
     try:
         _wait_for(lambda: httpx.get(f"{api}/health", timeout=5).is_success, "the server", 300, server)
         served = subprocess.Popen(
-            [sys.executable, "-m", "flows.cli", "serve", str(dams), "--results", str(results)],
+            [sys.executable, "-m", "cli", "serve", str(dams), "--results", str(results)],
             env=env, cwd=tmp_path, stdout=logs["serve"], stderr=subprocess.STDOUT, text=True,
         )  # fmt: skip
         url = f"{api}/deployments/name/scheduled-inspection/{name}"

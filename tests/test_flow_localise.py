@@ -31,7 +31,7 @@ EPOCHS = ("2024-05-06", "2024-06-05")
 
 def damwatch(*args: str, cwd: Path) -> subprocess.CompletedProcess[str]:
     return subprocess.run(
-        [sys.executable, "-m", "flows.cli", *args],
+        [sys.executable, "-m", "cli", *args],
         capture_output=True,
         text=True,
         cwd=cwd,

@@ -9,7 +9,7 @@ from tasks.caching import imported_modules
 
 ROOT = Path(__file__).resolve().parents[1]
 CORE = sorted((ROOT / "damwatch").rglob("*.py"))
-FORBIDDEN = ("prefect", "dvc", "tasks", "flows")
+FORBIDDEN = ("prefect", "dvc", "tasks", "flows", "cli")
 
 
 def _name(path: Path) -> str:

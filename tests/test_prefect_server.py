@@ -14,14 +14,14 @@ from pathlib import Path
 
 import pytest
 
-from flows.prefect_server import end_orphaned_servers
+from cli.prefect_server import end_orphaned_servers
 from tests._procs import alive
 
 # a command that holds a temporary server (an empty PREFECT_HOME, as a new user has)
 _HOLD = textwrap.dedent(
     """
     import sys, time
-    from flows.prefect_server import prefect_server
+    from cli.prefect_server import prefect_server
     with prefect_server():
         print("up", flush=True)
         time.sleep(600)

@@ -196,7 +196,7 @@ def test_a_part_of_another_schema_version_is_refused(tables: Path) -> None:
 
 def _cli(*args: str, cwd: Path) -> subprocess.CompletedProcess[str]:
     return subprocess.run(
-        [sys.executable, "-m", "flows.cli", "query", *args],
+        [sys.executable, "-m", "cli", "query", *args],
         capture_output=True,
         text=True,
         cwd=cwd,

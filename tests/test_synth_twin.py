@@ -39,7 +39,7 @@ def _synth(out: Path, seed: int) -> subprocess.CompletedProcess[str]:
         [
             sys.executable,
             "-m",
-            "flows.cli",
+            "cli",
             "synth",
             "--dam",
             "case1",

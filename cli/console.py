@@ -79,9 +79,9 @@ class RunConsole:
             if stage not in self._tasks:
                 self._tasks[stage] = self.progress.add_task(stage, total=total)
             task = self._tasks[stage]
-            total = total if total is not None else self.progress.tasks[task].total  # known before
-            self.progress.update(task, completed=done, total=total)
-        self.note(f"progress: {stage} {done}/{total if total is not None else '?'}")
+            known = total if total is not None else self.progress.tasks[task].total  # known before
+            self.progress.update(task, completed=done, total=known)
+        self.note(f"progress: {stage} {done}/{f'{known:g}' if known is not None else '?'}")
 
     def note(self, line: str) -> None:
         """One line into the log file."""

@@ -1,12 +1,11 @@
 """The Prefect server the flows report to: the user's (``PREFECT_API_URL``) or a temporary local one.
 
-On a machine where Prefect has never run, its first temporary server must create and
-migrate a new SQLite database before it answers, which takes longer on two cores than
-Prefect's 20-second startup allowance, and the first run failed with a traceback. So the
-database is migrated here first when it does not exist yet (said on the terminal: it
-happens once), and the temporary server is started here with a generous allowance, for
-the whole command, and stopped when the command ends. A server that cannot be reached
-or started is one :class:`~damwatch.errors.DamwatchError` line saying what to do.
+A new Prefect home's database is created and migrated here before a temporary server
+starts (said on the terminal: it happens once), because on two cores the migration takes
+longer than Prefect's own 20-second start-up allowance; the temporary server is then
+started with a generous allowance, for the whole command, and stopped when it ends. A
+server that cannot be reached or started is one :class:`~damwatch.errors.DamwatchError`
+line saying what to do.
 
 Prefect keeps its state (the database, cached results) in ``PREFECT_HOME``, by default
 ``~/.prefect``.
@@ -235,7 +234,7 @@ def _sigterm_as_exit() -> Iterator[None]:
 def _drain() -> None:
     """Send the runs' queued logs and events to the server before it stops (the workers'
     "Still processing items" while they drain is kept off the console by the CLI, which
-    quiets those loggers for every run: :func:`flows.cli.main`)."""
+    quiets those loggers for every run: :func:`cli.main`)."""
     from prefect.events.worker import EventsWorker
     from prefect.logging.handlers import APILogWorker
 

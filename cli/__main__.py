@@ -1,0 +1,5 @@
+"""``python -m cli``: the ``damwatch`` command."""
+
+from cli import main
+
+main()
