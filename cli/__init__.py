@@ -18,7 +18,7 @@ from damwatch.errors import DamwatchError
 
 __all__ = ["app", "main"]
 
-GROUPS = ("twin", "sfm", "transform", "detect", "localise", "thermal", "compare", "pipeline")
+GROUPS = ("twin", "sfm", "transform", "detect", "localise", "thermal", "compare", "pipeline", "params")
 """The command groups' modules, in the order ``damwatch --help`` lists them (each adds
 its commands to :data:`cli.common.app` when imported)."""
 for _group in GROUPS:

@@ -277,7 +277,8 @@ class GcpParams(_Section):
         Number of crest targets (the paper: 14).
     marker_size_m
         Side of the printed coded (ArUco) marker, metres, without its white margin;
-        ``null`` for the profile's size (large enough to be found in its images).
+        ``null`` for the profile's size, large enough to be found in its images (tiny 2.0 m,
+        small 1.2 m, full 0.8 m).
     """
 
     count: int = Field(14, ge=3, le=50)
@@ -674,7 +675,7 @@ class ThermalCameraParams(_Section):
         Sensor size, pixels.
     fx, fy, cx, cy
         Focal lengths and principal point, pixels (corner convention, as
-        :class:`damwatch.camera.Intrinsics`).
+        :class:`damwatch.camera.Intrinsics`; the H20T's 13.5 mm over 12 µm pixels: 1125).
     k1, k2, p1, p2
         OpenCV radial-tangential distortion of normalised coordinates (dimensionless).
     lens_offset_m
@@ -950,7 +951,7 @@ class KFoldParams(_Section):
     Attributes
     ----------
     k
-        Folds; images of one source scene always share a fold.
+        Folds (the paper: 5); images of one source scene always share a fold.
     seed
         Of the order in which equal-sized scenes are dealt to folds.
     epochs
@@ -1028,9 +1029,10 @@ class DetectParams(_Section):
     imgsz
         Training input side, pixels, a multiple of 32 (the paper: 960).
     epochs, batch
-        Training length and images per step.
+        Training length and images per step (the paper: 200 epochs at 960 px on a GPU).
     lr0, lrf
-        SGD learning rate, and the share of it reached at the last epoch (linear decay).
+        SGD learning rate, and the share of it reached at the last epoch (linear decay: the
+        last epoch's rate is ``lr0 · lrf``; the paper: ``lr0`` 0.01, weight decay 0.0005).
     momentum, weight_decay
         SGD's (weight decay on conv/linear weights only, not on biases or norms).
     warmup_epochs

@@ -5,6 +5,8 @@ from __future__ import annotations
 from pathlib import Path
 
 import pytest
+import yaml
+from pydantic import BaseModel
 
 from damwatch.damconfig import load_dam_config
 from damwatch.errors import ConfigError
@@ -125,9 +127,66 @@ def test_dam_config_errors(tmp_path: Path, text: str, match: str) -> None:
         load_dam_config(_yaml(tmp_path, text, "dam.yaml"))
 
 
-def test_the_built_in_defaults_are_params_yaml() -> None:
-    """One truth: ``Params()`` (what the library and tests use) is what ``params.yaml`` says."""
+def test_params_yaml_is_written_from_the_models() -> None:
+    """One source: the committed ``params.yaml`` is what ``damwatch params --write-defaults``
+    writes from the sections' defaults and docstrings (so ``Params()`` is what it says)."""
+    from damwatch.params_file import render_params
+
+    assert (REPO / "params.yaml").read_text(encoding="utf-8") == render_params(), (
+        "params.yaml is stale: run `damwatch params --write-defaults`"
+    )
     assert load_params(REPO / "params.yaml").model_dump() == Params().model_dump()
+
+
+def _sections(model: type[BaseModel]) -> list[type[BaseModel]]:
+    nested = [f.annotation for f in model.model_fields.values()]
+    subs = [t for t in nested if isinstance(t, type) and issubclass(t, BaseModel)]
+    return [model, *(s for sub in subs for s in _sections(sub))]
+
+
+def test_every_knob_says_what_it_means() -> None:
+    """Each section's docstring documents each of its fields (the comment params.yaml gets),
+    and each has a summary line (the section's comment)."""
+    from damwatch.params_file import field_docs, section_summary
+
+    for section in _sections(Params)[1:]:
+        documented = {n for names in field_docs(section).values() for n in names}
+        assert documented == set(section.model_fields), (
+            section.__name__,
+            documented ^ set(section.model_fields),
+        )
+        assert section_summary(section), section.__name__
+
+
+def test_a_rendered_params_file_round_trips_its_values() -> None:
+    from damwatch.params_file import field_docs, render_params
+
+    changed = Params().model_copy(
+        update={"transform": Params().transform.model_copy(update={"height_order": 1, "f_scale_m": 0.125})}
+    )
+    text = render_params(changed)
+    assert "  height_order: 1" in text and "# " in text
+    assert Params.model_validate(yaml.safe_load(text)).model_dump() == changed.model_dump()
+    # a docstring entry naming several fields comments the first of them once
+    groups = field_docs(type(Params().detect.predict))
+    assert ("conf_thres", "iou_thres", "max_det") in groups.values()
+    lines = text.splitlines()
+    at = next(i for i, line in enumerate(lines) if line.strip().startswith("conf_thres:"))
+    assert "#" in lines[at] and "#" not in lines[at + 1] and lines[at + 1].strip().startswith("iou_thres:")
+
+
+def test_the_params_command_writes_and_checks_the_defaults(tmp_path: Path) -> None:
+    from tests.test_cli import damwatch
+
+    shown = damwatch("params", cwd=tmp_path)
+    assert shown.returncode == 0 and shown.stdout == (REPO / "params.yaml").read_text(encoding="utf-8")
+    target = tmp_path / "p.yaml"
+    assert damwatch("params", "--write-defaults", "--file", str(target), cwd=tmp_path).returncode == 0
+    assert damwatch("params", "--check", "--file", str(target), cwd=tmp_path).returncode == 0
+    target.write_text(target.read_text().replace("height_order: 2", "height_order: 1"))
+    stale = damwatch("params", "--check", "--file", str(target), cwd=tmp_path)
+    assert stale.returncode == 1 and "run `damwatch params --write-defaults`" in stale.stderr
+    assert "Traceback" not in stale.stderr
 
 
 def test_loaded_params_remember_their_file(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
