@@ -37,6 +37,7 @@ from typing import Any
 
 LOG_NAME = "damwatch.log"
 """The full log of a command, in its output folder."""
+_EPOCHS = "epochs"  # a dam folder's flights
 
 __all__ = [
     "LOG_NAME",
@@ -93,6 +94,21 @@ class EpochData:
     def id(self) -> str:
         """The epoch id: the folder's name (an ISO date, or date + sequence)."""
         return self.path.name
+
+    @staticmethod
+    def containing(path: str | Path) -> EpochData | None:
+        """The flight folder a file lies in (``DAM/epochs/<epoch>/…``, the innermost), or ``None``.
+
+        >>> EpochData.containing(Path("/d/epochs/2024-05-06/scan/scan.ply")).id
+        '2024-05-06'
+        >>> EpochData.containing(Path("/d/clouds/a.ply")) is None
+        True
+        """
+        parts = Path(path).resolve().parts
+        for k in range(len(parts) - 3, -1, -1):  # an epoch folder with something inside it
+            if parts[k] == _EPOCHS:
+                return EpochData(Path(*parts[: k + 2]))
+        return None
 
     def images(self) -> Path:
         """The folder of the flight's RGB images: ``rgb/`` where there is one, else the folder itself."""
@@ -177,7 +193,7 @@ class DamData:
     """The twin's GCP file (``dam.yaml`` says which file a real dam uses)."""
     pairs = At("pairs.csv")
     """Control pairs of ``damwatch synth --mode pairs``."""
-    epochs = At("epochs")
+    epochs = At(_EPOCHS)
 
     def epoch(self, epoch_id: str) -> EpochData:
         """One epoch's folder."""

@@ -21,7 +21,7 @@ from prefect import flow
 from damwatch.atomic import write_json_atomic
 from damwatch.compare.georef import gnss_cloud
 from damwatch.damconfig import DamConfig, load_dam_config
-from damwatch.dataset import CompareOutputs, SfmOutputs
+from damwatch.dataset import CompareOutputs, EpochData, SfmOutputs
 from damwatch.errors import DamwatchError
 from damwatch.params import CompareParams, Params
 from damwatch.sfm.model import write_cloud
@@ -231,13 +231,9 @@ def change_flow(
 
 
 def _epoch_of(path: Path) -> str:
-    """The epoch id of a cloud inside ``DAM/epochs/<epoch>/…`` (else the file's stem)."""
-    parts = Path(path).resolve().parts
-    if "epochs" in parts[:-1]:
-        k = len(parts) - 1 - parts[::-1].index("epochs")
-        if k + 1 < len(parts) - 1:
-            return parts[k + 1]
-    return Path(path).stem
+    """The epoch id of a cloud inside a flight folder (else the file's stem)."""
+    flight = EpochData.containing(path)
+    return flight.id if flight is not None else Path(path).stem
 
 
 def _centroid(path: Path, cp: CompareParams) -> Any:

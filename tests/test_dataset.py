@@ -43,3 +43,13 @@ def test_a_detector_dataset_names_its_images_as_ultralytics_does(tmp_path: Path)
     assert data.image_key("val", "000007") == "images/val/000007.jpg"
     assert data.label("train", "000001") == tmp_path / "labels" / "train" / "000001.txt"
     assert data.label_caches() == []
+
+
+def test_the_flight_a_file_lies_in(tmp_path: Path) -> None:
+    dam = DamData(tmp_path / "dam")
+    scan = dam.epoch("2024-06-05").scan_ply
+    assert EpochData.containing(scan) == EpochData((tmp_path / "dam" / "epochs" / "2024-06-05").resolve())
+    inner = tmp_path / "epochs" / "2024-01-01" / "copy" / "epochs" / "2024-07-05" / "scan.ply"
+    assert EpochData.containing(inner).id == "2024-07-05"  # type: ignore[union-attr]  # the innermost
+    assert EpochData.containing(tmp_path / "dam" / "epochs" / "scan.ply") is None  # no flight folder
+    assert EpochData.containing(tmp_path / "clouds" / "a.ply") is None
