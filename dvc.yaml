@@ -2,13 +2,25 @@
 # (a Prefect flow); the twin's detector images, the K-fold cross-validation, the model to
 # use and its scores on a held-out test set. Every stage runs a damwatch command and
 # params.yaml feeds both; `dvc repro` re-runs the stages whose inputs, params or code
-# changed (the code that computes a stage's outputs: the twin's package, the detector's
-# package — as folders, so a new module is covered —; not the orchestration in tasks/ and
-# flows/). The detector's data, folds, weights and scores are small and kept in git
+# changed. A stage's code is what its computation may import (the rule of the task caches,
+# tasks.caching.import_closure; tests/test_dvc_pipeline.py checks each list against it):
+# its own packages as folders, the few core modules beyond them as files; not the
+# orchestration in cli/, flows/ and tasks/, nor damwatch/params.py (its values are the
+# params). The detector's data, folds, weights and scores are small and kept in git
 # (cache: false), so a fresh clone has the shipped model and `dvc status` can check it.
 stages:
   synth:
     cmd: damwatch synth --mode pairs --out data/raw/demo
+    deps:
+      - damwatch/synth
+      - damwatch/transform
+      - damwatch/__init__.py
+      - damwatch/adjustment.py
+      - damwatch/atomic.py
+      - damwatch/dataset.py
+      - damwatch/errors.py
+      - damwatch/projection.py
+      - damwatch/robust.py
     params:
       - synth
     outs:
@@ -19,6 +31,15 @@ stages:
     deps:
       - data/raw/demo/pairs.csv
       - data/raw/demo/dam.yaml
+      - damwatch/transform
+      - damwatch/__init__.py
+      - damwatch/adjustment.py
+      - damwatch/atomic.py
+      - damwatch/damconfig.py
+      - damwatch/errors.py
+      - damwatch/projection.py
+      - damwatch/robust.py
+      - damwatch/store.py
     params:
       - transform
     outs:
@@ -27,6 +48,18 @@ stages:
     cmd: damwatch detect data --out data/detector
     deps:
       - damwatch/synth
+      - damwatch/transform
+      - damwatch/__init__.py
+      - damwatch/adjustment.py
+      - damwatch/atomic.py
+      - damwatch/camera.py
+      - damwatch/dataset.py
+      - damwatch/errors.py
+      - damwatch/ingest/__init__.py
+      - damwatch/ingest/dji.py
+      - damwatch/progress.py
+      - damwatch/projection.py
+      - damwatch/robust.py
     params:
       - detect.data
       - detect.imgsz
@@ -38,6 +71,14 @@ stages:
     deps:
       - data/detector/train
       - damwatch/detect
+      - damwatch/__init__.py
+      - damwatch/atomic.py
+      - damwatch/errors.py
+      - damwatch/localise/__init__.py
+      - damwatch/localise/detections.py
+      - damwatch/plots.py
+      - damwatch/progress.py
+      - damwatch/store.py
     params:
       - detect.kfold
       - detect.predict.iou_thres  # the folds' overlap suppression, as the pipeline's
@@ -83,6 +124,14 @@ stages:
       - data/detector/val
       - data/models/kfold/kfold.json
       - damwatch/detect
+      - damwatch/__init__.py
+      - damwatch/atomic.py
+      - damwatch/errors.py
+      - damwatch/localise/__init__.py
+      - damwatch/localise/detections.py
+      - damwatch/plots.py
+      - damwatch/progress.py
+      - damwatch/store.py
     params:
       - detect.predict.iou_thres  # the validation curve's overlap suppression
       - params.yaml: *training
@@ -104,6 +153,14 @@ stages:
       - data/models/detector.json
       - data/detector/test
       - damwatch/detect
+      - damwatch/__init__.py
+      - damwatch/atomic.py
+      - damwatch/errors.py
+      - damwatch/localise/__init__.py
+      - damwatch/localise/detections.py
+      - damwatch/plots.py
+      - damwatch/progress.py
+      - damwatch/store.py
     params:
       - detect.predict.iou_thres
       - detect.predict.max_det

@@ -168,15 +168,44 @@ def test_the_training_params_are_those_dvc_watches() -> None:
         assert listed - {"detect.kfold"} == want | {"detect.predict.iou_thres"}, stage
 
 
-def test_the_detector_stages_watch_the_same_code() -> None:
-    """kfold, train and evaluate depend on the detector's package as a folder (a module
-    added there is covered), and the twin's detector images on the twin's."""
+STAGE_CODE = {
+    "synth": ("damwatch.synth.write",),
+    "transform": ("damwatch.transform", "damwatch.transform.io", "damwatch.store", "damwatch.damconfig"),
+    "detector_data": ("damwatch.synth.detector",),
+    "kfold": (
+        "damwatch.detect.kfold",
+        "damwatch.detect.fit",
+        "damwatch.detect.evaluate",
+        "damwatch.detect.sources",
+    ),
+    "train": ("damwatch.detect.fit", "damwatch.detect.sources", "damwatch.detect.evaluate"),
+    "evaluate": ("damwatch.detect.evaluate", "damwatch.detect.sources"),
+}
+"""The core modules each stage's command computes with (its cli/, flows/ and tasks/
+orchestration aside): the fit-transform flow's fit, IO and table; the twin's pairs and
+detector images; training, fold scoring and evaluation."""
+
+
+def test_each_stage_depends_on_the_code_it_runs() -> None:
+    """The task caches' rule decides DVC's too: every core module a stage's computation may
+    import (:func:`tasks.caching.import_closure`) lies under one of the stage's deps, and
+    every code dep holds one of them."""
+    from tasks.caching import import_closure
+
     spec = yaml.safe_load((REPO / "dvc.yaml").read_text())["stages"]
-    for stage, package in [
-        ("kfold", "detect"),
-        ("train", "detect"),
-        ("evaluate", "detect"),
-        ("detector_data", "synth"),
-    ]:
-        code = {d for d in spec[stage]["deps"] if d.startswith("damwatch/")}
-        assert code == {f"damwatch/{package}"} and (REPO / "damwatch" / package).is_dir(), stage
+    for stage, modules in STAGE_CODE.items():
+        deps = [d for d in spec[stage]["deps"] if d.startswith("damwatch")]
+        files = {
+            path.resolve().relative_to(REPO).as_posix()
+            for module in modules
+            for path in import_closure(module, packages=("damwatch",)).values()
+        }
+
+        def under(f: str, d: str) -> bool:
+            return f == d or f.startswith(d + "/")
+
+        uncovered = sorted(f for f in files if not any(under(f, d) for d in deps))
+        assert not uncovered, f"{stage}: add to its deps in dvc.yaml: {uncovered}"
+        unused = [d for d in deps if not any(under(f, d) for f in files)]
+        assert not unused, f"{stage}: deps it does not run: {unused}"
+        assert "damwatch/params.py" not in files  # its values are the stage's params
