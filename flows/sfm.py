@@ -27,6 +27,7 @@ from damwatch.sfm.gcps import GcpObservation, read_gcp_table
 from damwatch.sfm.model import write_cloud
 from damwatch.sfm.observations import gcp_observations, marker_names, unused_gcp_files
 from damwatch.sfm.pairs import systematic_offset
+from damwatch.transform import gcp_only_params
 from damwatch.transform.pairs import write_pairs_csv
 from tasks.georeference import georeference_task
 from tasks.sfm import ingest_task, sfm_task
@@ -154,7 +155,7 @@ def sfm_flow(
 
     headings = {r.path.name: r.meta.flight_yaw_deg for r in table.records}
     doc["systematic_offset"] = systematic_offset(uav, headings, geo.camera_pairs)
-    gcp_params = p.transform.model_copy(update={"height_order": min(p.transform.height_order, 1)})
+    gcp_params = gcp_only_params(p.transform)
     if len(geo.gcp_pairs):
         try:
             gcp_fit: dict[str, Any] = fit_transform_task(o.gcp_pairs, cfg.projection_spec, gcp_params)

@@ -1,6 +1,12 @@
 """Stage ``transform``: the geodetic → local-dam transformation (paper Eq. 1, 3, 10, 11)."""
 
-from damwatch.transform.fit import FitResult, TransformPrecision, fit_transform, minimum_pairs
+from damwatch.transform.fit import (
+    FitResult,
+    TransformPrecision,
+    fit_transform,
+    gcp_only_params,
+    minimum_pairs,
+)
 from damwatch.transform.models import (
     AnomalySurface,
     Helmert7Transform,
@@ -21,6 +27,7 @@ __all__ = [
     "Transform",
     "TransformPrecision",
     "fit_transform",
+    "gcp_only_params",
     "minimum_pairs",
     "read_pairs_csv",
     "transform_from_dict",

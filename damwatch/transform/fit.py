@@ -171,6 +171,28 @@ def minimum_pairs(params: TransformParams) -> int:
     return max(math.ceil(_n_plane(params) / 2), k)
 
 
+GCP_ONLY_MAX_HEIGHT_ORDER = 1
+"""Highest altitude-anomaly order of the GCP-only baseline (see :func:`gcp_only_params`)."""
+
+
+def gcp_only_params(params: TransformParams) -> TransformParams:
+    """The settings of the GCP-only baseline fit (the paper's comparison) from the UAV fit's.
+
+    Crest GCPs lie in a narrow band along the crest at nearly one height: the quadratic
+    terms of an anomaly surface have too little spread across the crest to rest on, so the
+    baseline fits at most a tilted plane (order :data:`GCP_ONLY_MAX_HEIGHT_ORDER`); every
+    other setting is the UAV fit's.
+
+    >>> from damwatch.params import TransformParams
+    >>> gcp_only_params(TransformParams(height_order=2)).height_order
+    1
+    >>> gcp_only_params(TransformParams(height_order=0)).height_order
+    0
+    """
+    order = min(params.height_order, GCP_ONLY_MAX_HEIGHT_ORDER)
+    return params.model_copy(update={"height_order": order})
+
+
 def _describe(params: TransformParams) -> str:
     if params.model == "helmert7":
         return "helmert7 has 7 parameters"
