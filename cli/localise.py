@@ -118,9 +118,9 @@ def fence(
 ) -> None:
     """Run the electronic fence: alerts of a flight, dwell records and hotspots over flights."""
     from damwatch.damconfig import load_dam_config
+    from damwatch.fence.outputs import save_fence
     from damwatch.fence.tables import read_targets_csv, select_flight
     from damwatch.fence.watch import watch
-    from flows.localise import write_fence_outputs
 
     params = read_params(params_file)
     cfg = load_dam_config(dam)
@@ -140,7 +140,7 @@ def fence(
         flight = select_flight(every, epoch, source=f"{tables} (dam {cfg.name})")
     out.mkdir(parents=True, exist_ok=True)
     fenced = watch(flight, every, cfg.fence_zones, params.fence, confidence=params.localise.confidence)
-    counts = write_fence_outputs(fenced, LocaliseOutputs(out))
+    counts = save_fence(LocaliseOutputs(out), fenced)
     typer.echo(
         f"{counts['alerts']} alerts, {counts['dwell_records']} dwell records, "
         f"{counts['hotspot_cells']} hotspot cells → {out}"

@@ -23,15 +23,15 @@ import time
 from pathlib import Path
 from typing import Any
 
-import pandas as pd
 from prefect import flow, unmapped
 
 from damwatch import store
 from damwatch.atomic import write_json_atomic
 from damwatch.damconfig import load_dam_config
 from damwatch.dataset import EpochData, LocaliseOutputs
-from damwatch.fence.geojson import cells_geojson, points_geojson, write_geojson
+from damwatch.fence.outputs import save_fence
 from damwatch.ingest.dji import list_dji_images
+from damwatch.localise.outputs import save_targets
 from damwatch.localise.targets import ImageTargets, targets_table
 from damwatch.params import IngestParams, LocaliseParams, Params
 from damwatch.transform.io import read_transform
@@ -40,20 +40,7 @@ from flows.runners import Gathered, gather, task_runner
 from tasks.localise import fence_task, localise_image_task, save_table_task, targets_producer
 from tasks.surface import surface_model
 
-__all__ = ["localise_flow", "write_fence_outputs"]
-
-_POINT_PROPS = (
-    "epoch",
-    "time",
-    "image",
-    "target_id",
-    "kind",
-    "method",
-    "ellipse_major_m",
-    "ellipse_minor_m",
-    "ellipse_azimuth_deg",
-    "cov_zz",
-)
+__all__ = ["localise_flow"]
 
 
 @flow(name="localise-images", persist_result=False)
@@ -157,8 +144,7 @@ def localise_flow(
     for doc in found.results:
         put_aside |= doc["put_aside"]
     targets = located.targets
-    targets.to_csv(outputs.table("targets", ".csv"), index=False)
-    write_geojson(points_geojson(targets, properties=_POINT_PROPS), outputs.table("targets", ".geojson"))
+    save_targets(outputs, targets)
     crs = str(transform_doc["crs"]["srs"])
     producer = targets_producer(transform_doc, p.localise, labels)
     save_table_task(targets, tables, "targets", dam=cfg.name, epoch=epoch_id, crs=crs, producer=producer)
@@ -189,7 +175,7 @@ def localise_flow(
     if cfg.fence_zones:
         every = store.read(tables, "targets", dam=cfg.name, newest_only=True)
         fenced = fence_task(targets, every, list(cfg.fence_zones), p.fence, p.localise.confidence)
-        summary["fence"] = write_fence_outputs(fenced, outputs)
+        summary["fence"] = save_fence(outputs, fenced)
         for name in ("alerts", "dwell"):
             save_table_task(
                 fenced[name], tables, name, dam=cfg.name, epoch=epoch_id, crs=crs, producer=producer
@@ -197,33 +183,3 @@ def localise_flow(
     summary["seconds"] = round(time.perf_counter() - t0, 2)
     write_json_atomic(summary, outputs.summary)
     return summary | {"out": out}
-
-
-def write_fence_outputs(fenced: dict[str, pd.DataFrame], out: LocaliseOutputs) -> dict[str, Any]:
-    """Write the fence's CSV and GeoJSON files; return their counts."""
-    alerts, dwell, hotspots = fenced["alerts"], fenced["dwell"], fenced["hotspots"]
-    alerts.to_csv(out.table("alerts", ".csv"), index=False)
-    dwell.to_csv(out.table("dwell", ".csv"), index=False)
-    write_geojson(
-        points_geojson(alerts, properties=("epoch", "time", "image", "target_id", "zone", "rule", "status")),
-        out.table("alerts", ".geojson"),
-    )
-    write_geojson(
-        points_geojson(dwell, properties=("place_id", "n_images", "n_epochs", "epochs", "zone", "rule")),
-        out.table("dwell", ".geojson"),
-    )
-    write_geojson(cells_geojson(hotspots), out.hotspots)
-    by = alerts.groupby(["rule", "status"]).size() if len(alerts) else pd.Series(dtype=int)
-    return {
-        "alerts": len(alerts),
-        "alerts_by_rule": {
-            f"{r}/{s}": int(n)
-            for r, s, n in zip(
-                by.index.get_level_values(0), by.index.get_level_values(1), by.to_numpy(), strict=True
-            )
-        }
-        if len(by)
-        else {},
-        "dwell_records": len(dwell),
-        "hotspot_cells": len(hotspots),
-    }

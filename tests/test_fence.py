@@ -573,3 +573,47 @@ def test_json_safe_values() -> None:
     assert json_safe(np.datetime64("NaT")) is None
     assert json_safe(pd.Timedelta(seconds=90)) == 90.0
     assert json_safe(np.bool_(True)) is True and json_safe(np.float32(0.5)) == 0.5
+
+
+def test_the_fence_files_and_their_counts(tmp_path: Any) -> None:
+    """save_fence writes alerts, dwell records and hotspots as CSV and GeoJSON in the dam
+    frame and counts alerts by rule and status; an empty flight writes empty files."""
+    from damwatch.dataset import LocaliseOutputs
+    from damwatch.fence.outputs import save_fence
+    from damwatch.fence.watch import watch
+    from damwatch.params import FenceParams
+
+    zones = [
+        FenceZone(name="upstream slope", rule="alarm", polygon=[(-40, -40), (40, -40), (40, -3), (-40, -3)]),
+        FenceZone(name="downstream slope", rule="warn", polygon=[(-40, 3), (40, 3), (40, 40), (-40, 40)]),
+    ]
+    targets = make_targets([{"X": 0.0, "Y": -10.0}, {"X": 5.0, "Y": -12.0}, {"X": 0.0, "Y": 10.0}])
+    out = LocaliseOutputs(tmp_path)
+    counts = save_fence(out, watch(targets, targets, zones, FenceParams(), confidence=0.95))
+    assert counts["alerts"] == 3 and counts["alerts_by_rule"] == {"alarm/inside": 2, "warn/inside": 1}
+    assert len(pd.read_csv(out.table("alerts", ".csv"))) == 3
+    doc = json.loads(out.table("alerts", ".geojson").read_text())
+    assert (
+        doc["crs_note"] == CRS_NOTE and [f["properties"]["rule"] for f in doc["features"]].count("alarm") == 2
+    )
+    assert counts["hotspot_cells"] == len(json.loads(out.hotspots.read_text())["features"]) > 0
+    empty = save_fence(
+        LocaliseOutputs(tmp_path / "none"),
+        watch(targets.iloc[:0], targets.iloc[:0], zones, FenceParams(), confidence=0.95),
+    )
+    assert empty == {"alerts": 0, "alerts_by_rule": {}, "dwell_records": 0, "hotspot_cells": 0}
+
+
+def test_the_targets_files(tmp_path: Any) -> None:
+    from damwatch.dataset import LocaliseOutputs
+    from damwatch.localise.outputs import TARGET_PROPERTIES, save_targets
+
+    targets = make_targets([{"X": 0.0, "Y": -10.0}, {"X": 5.0, "Y": 12.0}])
+    targets = targets.assign(ellipse_major_m=0.12, ellipse_minor_m=0.08, ellipse_azimuth_deg=30.0)
+    out = LocaliseOutputs(tmp_path / "run")
+    save_targets(out, targets)
+    assert pd.read_csv(out.table("targets", ".csv"))["X"].tolist() == [0.0, 5.0]
+    features = json.loads(out.table("targets", ".geojson").read_text())["features"]
+    assert [f["geometry"]["coordinates"][:2] for f in features] == [[0.0, -10.0], [5.0, 12.0]]
+    assert set(features[0]["properties"]) <= {*TARGET_PROPERTIES, "Z"}
+    assert features[1]["properties"]["ellipse_major_m"] == 0.12
