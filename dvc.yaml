@@ -17,6 +17,8 @@ stages:
       - damwatch/__init__.py
       - damwatch/adjustment.py
       - damwatch/atomic.py
+      - damwatch/control_points.py
+      - damwatch/csvtext.py
       - damwatch/dataset.py
       - damwatch/errors.py
       - damwatch/projection.py
@@ -35,6 +37,8 @@ stages:
       - damwatch/__init__.py
       - damwatch/adjustment.py
       - damwatch/atomic.py
+      - damwatch/control_points.py
+      - damwatch/csvtext.py
       - damwatch/damconfig.py
       - damwatch/errors.py
       - damwatch/projection.py
@@ -52,6 +56,8 @@ stages:
       - damwatch/__init__.py
       - damwatch/adjustment.py
       - damwatch/atomic.py
+      - damwatch/control_points.py
+      - damwatch/csvtext.py
       - damwatch/camera.py
       - damwatch/dataset.py
       - damwatch/errors.py

@@ -45,13 +45,19 @@ def test_round_trip_through_csv(tmp_path: Path) -> None:
 @pytest.mark.parametrize(
     ("text", "match"),
     [
-        ("", "file is empty"),
-        ("name,lat,lon,h,X,Y\nG1,1,2,3,4,5\n", r"line 1: missing column\(s\) \['Z'\]"),
+        ("", "no control pairs: the file is empty"),
+        ("name,lat,lon,h,X,Y\nG1,1,2,3,4,5\n", "line 1: the header .* lacks column.s. Z"),
+        ("name,X,Y,Z\nG1,0,0,0\n", "line 1: the header .* lacks column.s. lat, lon, h"),
         ("name,lat,lon,h,X,Y,Z\nG1,29.6,106.5,abc,0,0,0\n", "line 2, column 'h': 'abc' is not a number"),
         ("name,lat,lon,h,X,Y,Z\nG1,29.6,106.5,1,0,0,0\nG2,29.6,106.5,nan,0,0,0\n", "line 3, column 'h'"),
         ("name,lat,lon,h,X,Y,Z\nG1,106.5,29.6,1,0,0,0\n", "line 2, column 'lat'.*swapped"),
         ("name,lat,lon,h,X,Y,Z,role\nG1,29.6,106.5,1,0,0,0,gcp\n", "line 2, column 'role'"),
-        ("name,lat,lon,h,X,Y,Z\nG1,29.6,106.5\n", "line 2: 3 fields"),
+        ("name,lat,lon,h,X,Y,Z\nG1,29.6,106.5\n", "line 2, column 'X': missing value"),
+        ("name,lat,lon,h,X,Y,Z\nG1,29.6,106.5,,0,0,0\n", "line 2, column 'h': missing value"),
+        (
+            "name,lat,lon,h,X,Y,Z\nG1,29.6,106.5,1,0,0,0\nG1,29.6,106.5,1,5,0,0\n",
+            "line 3.*already used on line 2",
+        ),
     ],
 )
 def test_errors_name_line_and_column(tmp_path: Path, text: str, match: str) -> None:
@@ -59,6 +65,20 @@ def test_errors_name_line_and_column(tmp_path: Path, text: str, match: str) -> N
     with pytest.raises(InputFileError, match=match) as info:
         read_pairs_csv(p)
     assert str(p) in str(info.value)
+
+
+def test_the_gcp_table_s_forms_are_read_too(tmp_path: Path) -> None:
+    """One reader for every control-point table: other column names and orders, semicolons,
+    comments — what a GCP file may hold — read as pairs."""
+    p = _write(
+        tmp_path,
+        "# surveyed 2024-05-06\nGCP;x_local_m;y_local_m;z_local_m;latitude;longitude;height;role\n"
+        "G1;0.0;0.0;300.0;29.6;106.5;250.1;\nG2;19.3;11.1;300.1;29.6001;106.5002;250.2;check\n",
+    )
+    pairs = read_pairs_csv(p)
+    assert pairs.name.tolist() == ["G1", "G2"] and pairs.role.tolist() == ["control", "check"]
+    np.testing.assert_allclose(pairs.local_m[1], [19.3, 11.1, 300.1])
+    assert pairs.h_ellps_m[0] == 250.1
 
 
 def test_missing_file(tmp_path: Path) -> None:

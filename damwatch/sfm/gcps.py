@@ -24,8 +24,6 @@ top-left *corner* of the image, the centre of pixel (row i, col j) at ``(j + 0.5
 
 from __future__ import annotations
 
-import csv
-import io
 import math
 import re
 from collections.abc import Iterable, Mapping, Sequence
@@ -39,6 +37,15 @@ import pyproj
 from numpy.typing import ArrayLike, NDArray
 from pyproj.exceptions import CRSError, ProjError
 
+from damwatch.control_points import ROLES, read_control_table
+from damwatch.csvtext import (
+    column_index,
+    looks_numeric,
+    numbered_lines,
+    parse_number,
+    sniff_delimiter,
+    split_csv,
+)
 from damwatch.errors import DamwatchError, InputFileError, ProjectionError
 from damwatch.ingest.dji import jpeg_layout
 from damwatch.progress import advance
@@ -63,7 +70,7 @@ __all__ = [
 FloatArray = NDArray[np.float64]
 PixelOrigin = Literal["pixel_center", "corner"]
 
-GCP_ROLES = ("control", "check")
+GCP_ROLES = ROLES
 """``control`` GCPs are fitted; ``check`` GCPs are only scored."""
 
 MAX_GCP_DISTANCE_M = 5000.0
@@ -151,30 +158,18 @@ class Skipped:
 
 
 # ============================================================================ GCP table
-_TABLE_ALIASES = {
-    "name": ("name", "gcp", "id", "label"),
-    "X": ("x", "x_local_m", "x_m"),
-    "Y": ("y", "y_local_m", "y_m"),
-    "Z": ("z", "z_local_m", "z_m"),
-    "lat": ("lat", "lat_deg", "latitude"),
-    "lon": ("lon", "lon_deg", "longitude"),
-    "h": ("h", "h_ellps_m", "height", "ellipsoidal_height"),
-    "role": ("role",),
-}
-
-
 def read_gcp_table(path: str | Path) -> list[GroundControl]:
-    """Read the dam's GCP file.
+    """Read the dam's GCP file (:func:`damwatch.control_points.read_control_table`).
 
     Parameters
     ----------
     path
         CSV with a header line naming ``name,X,Y,Z`` and optionally ``lat,lon,h`` (all three
         or none) and ``role`` (``control`` or ``check``; empty means ``control``), in any
-        order, case-insensitive; other columns are ignored. The twin's ``gcps.csv`` has
-        this form. ``X, Y, Z`` are local metres; ``lat, lon`` degrees, ``h`` ellipsoidal
-        metres. Blank lines and lines starting with ``#`` are skipped. Comma, semicolon or
-        tab separated.
+        order, under any of their usual names, case-insensitive; other columns are
+        ignored. The twin's ``gcps.csv`` has this form. ``X, Y, Z`` are local metres;
+        ``lat, lon`` degrees, ``h`` ellipsoidal metres. Blank lines and lines starting
+        with ``#`` are skipped. Comma, semicolon or tab separated.
 
     Returns
     -------
@@ -188,87 +183,8 @@ def read_gcp_table(path: str | Path) -> list[GroundControl]:
         non-numeric or out-of-range value, an unknown role, or a name used before — with
         the line number and column.
     """
-    p = Path(path)
-    lines = _numbered_lines(p)
-    if not lines:
-        raise InputFileError(p, "no GCPs: the file is empty; write a header name,X,Y,Z[,lat,lon,h][,role]")
-    head_no, head_text = lines[0]
-    delimiter = _delimiter(head_text)
-    header = [c.strip().lstrip("\ufeff") for c in _split_csv(head_text, delimiter)]
-    index = _column_index(header, _TABLE_ALIASES)
-    missing = [k for k in ("name", "X", "Y", "Z") if k not in index]
-    if _looks_numeric(header[1:4]):
-        raise InputFileError(
-            p,
-            "the first line holds numbers: the GCP file needs a header line name,X,Y,Z[,lat,lon,h][,role]",
-            line=head_no,
-        )
-    if missing:
-        raise InputFileError(
-            p,
-            f"the header {head_text.strip()!r} lacks column(s) {', '.join(missing)}; the GCP file "
-            "needs a header line name,X,Y,Z[,lat,lon,h][,role]",
-            line=head_no,
-        )
-    geo_cols = [k for k in ("lat", "lon", "h") if k in index]
-    if geo_cols and len(geo_cols) != 3:
-        lacking = sorted({"lat", "lon", "h"} - set(geo_cols))
-        raise InputFileError(
-            p, f"geodetic columns come as lat,lon,h together; missing {', '.join(lacking)}", line=head_no
-        )
-    out: list[GroundControl] = []
-    seen: dict[str, int] = {}
-    for line_no, text in lines[1:]:
-        cells = _split_csv(text, delimiter)
-
-        def cell(key: str, cells: list[str] = cells) -> str:
-            i = index[key]
-            return cells[i].strip() if i < len(cells) else ""
-
-        name = cell("name")
-        if not name:
-            raise InputFileError(p, "empty GCP name", line=line_no, field=header[index["name"]])
-        if name in seen:
-            raise InputFileError(
-                p,
-                f"GCP name {name!r} was already used on line {seen[name]}; names must be unique",
-                line=line_no,
-            )
-        seen[name] = line_no
-        local = [_number(p, line_no, header[index[k]], cell(k)) for k in ("X", "Y", "Z")]
-        geodetic: tuple[float, float, float] | None = None
-        if geo_cols:
-            raw = [cell(k) for k in ("lat", "lon", "h")]
-            if any(raw):
-                lat, lon, h = (
-                    _number(p, line_no, header[index[k]], v)
-                    for k, v in zip(("lat", "lon", "h"), raw, strict=True)
-                )
-                if abs(lat) > 90.0:
-                    raise InputFileError(
-                        p,
-                        f"latitude {lat} is outside ±90°; are lat and lon swapped?",
-                        line=line_no,
-                        field=header[index["lat"]],
-                    )
-                if abs(lon) > 180.0:
-                    raise InputFileError(
-                        p, f"longitude {lon} is outside ±180°", line=line_no, field=header[index["lon"]]
-                    )
-                geodetic = (lat, lon, h)
-        role = cell("role").lower() if "role" in index else ""
-        role = role or "control"
-        if role not in GCP_ROLES:
-            raise InputFileError(
-                p,
-                f"role {role!r} is not one of {', '.join(GCP_ROLES)}",
-                line=line_no,
-                field=header[index["role"]],
-            )
-        out.append(GroundControl(name, np.array(local), geodetic, role))
-    if not out:
-        raise InputFileError(p, "no GCPs: the file has a header but no rows")
-    return out
+    rows = read_control_table(path, geodetic="optional", what="GCPs")
+    return [GroundControl(r.name, r.local_m, r.geodetic, r.role) for r in rows]
 
 
 # ============================================================================ ODM gcp_list.txt
@@ -353,7 +269,7 @@ def parse_odm_crs(text: str) -> pyproj.CRS:
         return pyproj.CRS.from_epsg((32700 if south else 32600) + zone)
     if re.fullmatch(r"WGS\s*84", t, re.IGNORECASE):
         return pyproj.CRS.from_epsg(4326)
-    if _looks_numeric(t.split()[:1]):
+    if looks_numeric(t.split()[:1]):
         raise ValueError("the first line holds numbers, not a coordinate system")
     try:
         return pyproj.CRS.from_user_input(t)
@@ -410,7 +326,7 @@ def read_odm_gcp_list(
         and without zone prefix, or x and y swapped).
     """
     p = Path(path)
-    lines = _numbered_lines(p)
+    lines = numbered_lines(p)
     if not lines:
         raise InputFileError(p, "the file is empty; its first line must be the CRS, e.g. EPSG:4544")
     head_no, header = lines[0]
@@ -437,7 +353,7 @@ def read_odm_gcp_list(
                 f"expected 'geo_x geo_y geo_z im_x im_y image_name [gcp_name]', found {len(tokens)} field(s)",
                 line=line_no,
             )
-        values = [_number(p, line_no, f, t) for f, t in zip(_ODM_FIELDS, tokens[:5], strict=True)]
+        values = [parse_number(p, line_no, f, t) for f, t in zip(_ODM_FIELDS, tokens[:5], strict=True)]
         gx, gy, gz, im_x, im_y = values
         image = tokens[5]
         name = tokens[6] if len(tokens) > 6 else f"{gx:.3f},{gy:.3f},{gz:.3f}"
@@ -680,21 +596,21 @@ def read_metashape_markers(path: str | Path, *, pixel_origin: PixelOrigin = "cor
         image — with the line number.
     """
     p = Path(path)
-    raw = _numbered_lines(p, keep_comments=True)
+    raw = numbered_lines(p, keep_comments=True)
     data = [(n, t) for n, t in raw if not t.lstrip().startswith("#")]
     if not data:
         raise InputFileError(p, "no marker projections in the file; expected rows marker,image,x,y")
-    delimiter = _delimiter(data[0][1])
+    delimiter = sniff_delimiter(data[0][1])
     index = {"marker": 0, "image": 1, "x": 2, "y": 3}
     header_cols: list[str] = ["marker", "image", "x", "y"]
     start = 0
     comments = [
         (n, t.lstrip().lstrip("#").strip()) for n, t in raw if t.lstrip().startswith("#") and n < data[0][0]
     ]
-    first = _split_csv(data[0][1], delimiter)
-    if len(first) >= 4 and not _looks_numeric(first[2:4]):
+    first = split_csv(data[0][1], delimiter)
+    if len(first) >= 4 and not looks_numeric(first[2:4]):
         header_cols = [c.strip() for c in first]
-        index = _column_index(header_cols, _MARKER_ALIASES)
+        index = column_index(header_cols, _MARKER_ALIASES)
         start = 1
         missing = [k for k in ("marker", "image", "x", "y") if k not in index]
         if missing:
@@ -705,15 +621,15 @@ def read_metashape_markers(path: str | Path, *, pixel_origin: PixelOrigin = "cor
                 line=data[0][0],
             )
     elif comments:
-        cols = [c.strip() for c in _split_csv(comments[-1][1], delimiter)]
-        found = _column_index(cols, _MARKER_ALIASES)
+        cols = [c.strip() for c in split_csv(comments[-1][1], delimiter)]
+        found = column_index(cols, _MARKER_ALIASES)
         if all(k in found for k in index):
             header_cols, index = cols, found
     shift = 0.5 if pixel_origin == "pixel_center" else 0.0
     out: list[GcpObservation] = []
     seen: dict[tuple[str, str], int] = {}
     for line_no, text in data[start:]:
-        cells = [c.strip() for c in _split_csv(text, delimiter)]
+        cells = [c.strip() for c in split_csv(text, delimiter)]
         if len(cells) <= max(index.values()):
             raise InputFileError(
                 p,
@@ -723,8 +639,8 @@ def read_metashape_markers(path: str | Path, *, pixel_origin: PixelOrigin = "cor
         marker, image = cells[index["marker"]], cells[index["image"]]
         if not marker or not image:
             raise InputFileError(p, "empty marker or image name", line=line_no)
-        u = _number(p, line_no, header_cols[index["x"]], cells[index["x"]]) + shift
-        v = _number(p, line_no, header_cols[index["y"]], cells[index["y"]]) + shift
+        u = parse_number(p, line_no, header_cols[index["x"]], cells[index["x"]]) + shift
+        v = parse_number(p, line_no, header_cols[index["y"]], cells[index["y"]]) + shift
         if u < 0 or v < 0:
             raise InputFileError(
                 p, f"pixel ({u}, {v}) is negative: it lies outside image {image!r}", line=line_no
@@ -906,65 +822,3 @@ def _as_grey(a: NDArray[np.generic]) -> NDArray[np.uint8]:
         lo, hi = float(f.min(initial=0.0)), float(f.max(initial=0.0))
         a = np.round((f - lo) * (255.0 / (hi - lo)) if hi > lo else f * 0.0).astype(np.uint8)
     return np.ascontiguousarray(a, dtype=np.uint8)
-
-
-# ============================================================================ small parsers
-def _numbered_lines(path: Path, *, keep_comments: bool = False) -> list[tuple[int, str]]:
-    """Non-blank lines with their 1-based numbers; ``#`` lines dropped unless kept."""
-    try:
-        text = path.read_text(encoding="utf-8-sig")
-    except OSError as exc:
-        raise InputFileError(path, f"cannot read the file: {exc.strerror or exc}") from None
-    except UnicodeDecodeError as exc:
-        raise InputFileError(
-            path, f"not UTF-8 text ({exc.reason} at byte {exc.start}); save it as UTF-8"
-        ) from None
-    out = []
-    for n, line in enumerate(text.splitlines(), 1):
-        s = line.strip()
-        if not s or (s.startswith("#") and not keep_comments):
-            continue
-        out.append((n, line))
-    return out
-
-
-def _delimiter(line: str) -> str:
-    for d in (",", ";", "\t"):
-        if d in line:
-            return d
-    return ","
-
-
-def _split_csv(line: str, delimiter: str) -> list[str]:
-    return next(csv.reader(io.StringIO(line), delimiter=delimiter), [])
-
-
-def _column_index(header: Sequence[str], aliases: Mapping[str, Sequence[str]]) -> dict[str, int]:
-    lowered = [h.strip().lower() for h in header]
-    index: dict[str, int] = {}
-    for key, names in aliases.items():
-        for i, h in enumerate(lowered):
-            if h in names and key not in index:
-                index[key] = i
-    return index
-
-
-def _looks_numeric(cells: Sequence[str]) -> bool:
-    try:
-        [float(c) for c in cells]
-    except ValueError:
-        return False
-    return bool(cells)
-
-
-def _number(path: Path, line: int, field_name: str, text: str) -> float:
-    t = text.strip()
-    if not t:
-        raise InputFileError(path, "missing value", line=line, field=field_name)
-    try:
-        v = float(t)
-    except ValueError:
-        raise InputFileError(path, f"{t!r} is not a number", line=line, field=field_name) from None
-    if not math.isfinite(v):
-        raise InputFileError(path, f"{t!r} is not a finite number", line=line, field=field_name)
-    return v

@@ -4,14 +4,13 @@ A pair is (lat, lon, h) on one side — GNSS, WGS-84/CGCS2000 degrees and ellips
 height in metres — and (X, Y, Z) on the other — the dam's local system, metres. Each
 pair has a role: ``control`` pairs are fitted, ``check`` pairs are only scored.
 
-The CSV form is ``name,lat,lon,h,X,Y,Z[,role]`` with a header line; other columns are
-ignored.
+The CSV form is ``name,lat,lon,h,X,Y,Z[,role]`` with a header line, read as every
+control-point table is (:mod:`damwatch.control_points`); other columns are ignored.
 """
 
 from __future__ import annotations
 
 import csv
-import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -19,11 +18,11 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
-from damwatch.errors import DegenerateGeometryError, InputFileError
+from damwatch.control_points import ROLES, read_control_table
+from damwatch.errors import DegenerateGeometryError
 
 __all__ = ["DUPLICATE_TOLERANCE_M", "ROLES", "ControlPairs", "read_pairs_csv", "write_pairs_csv"]
 
-ROLES = ("control", "check")
 PAIR_COLUMNS = ("name", "lat", "lon", "h", "X", "Y", "Z")
 DUPLICATE_TOLERANCE_M = 1e-3
 """Two pairs closer than this (in local X, Y, Z) are the same point measured twice."""
@@ -152,78 +151,29 @@ class ControlPairs:
 
 
 def read_pairs_csv(path: str | Path) -> ControlPairs:
-    """Read control pairs from ``name,lat,lon,h,X,Y,Z[,role]`` CSV.
+    """Read control pairs (:func:`damwatch.control_points.read_control_table`).
 
     Parameters
     ----------
     path
-        CSV file with a header line. Degrees for lat/lon, metres for h (ellipsoidal)
-        and for X, Y, Z (local). ``role`` is ``control`` (default when absent or empty)
-        or ``check``.
+        CSV file with a header line naming ``name, lat, lon, h, X, Y, Z`` and optionally
+        ``role`` — in any order, under any of their usual names, comma, semicolon or tab
+        separated, as :func:`write_pairs_csv` writes them. Degrees for lat/lon, metres for
+        h (ellipsoidal) and for X, Y, Z (local). ``role`` is ``control`` (default when absent
+        or empty) or ``check``.
 
     Raises
     ------
     InputFileError
-        Naming the file, line and column of a missing column, a non-numeric or
-        non-finite value, a latitude outside ±90° or an unknown role.
+        Naming the file, line and column of a missing column or value, a non-numeric or
+        non-finite value, a latitude outside ±90°, a name used twice or an unknown role.
     """
-    path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8-sig")
-    except FileNotFoundError:
-        raise InputFileError(path, "no such file") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise InputFileError(path, f"cannot read: {exc}") from exc
-    reader = csv.reader(text.splitlines())
-    try:
-        header = [h.strip() for h in next(reader)]
-    except StopIteration:
-        raise InputFileError(path, "file is empty; expected a header name,lat,lon,h,X,Y,Z") from None
-    missing = [c for c in PAIR_COLUMNS if c not in header]
-    if missing:
-        raise InputFileError(
-            path,
-            f"missing column(s) {missing}; the header must name {','.join(PAIR_COLUMNS)}"
-            f" (and optionally role), got {','.join(header)}",
-            line=1,
-        )
-    col = {c: header.index(c) for c in header}
-    names: list[str] = []
-    values: list[list[float]] = []
-    roles: list[str] = []
-    for lineno, row in enumerate(reader, start=2):
-        if not row or all(not c.strip() for c in row):
-            continue
-        if len(row) < len(header):
-            raise InputFileError(path, f"{len(row)} fields, the header has {len(header)}", line=lineno)
-        names.append(row[col["name"]].strip())
-        nums: list[float] = []
-        for c in PAIR_COLUMNS[1:]:
-            raw = row[col[c]].strip()
-            try:
-                v = float(raw)
-            except ValueError:
-                raise InputFileError(path, f"'{raw}' is not a number", line=lineno, field=c) from None
-            if not math.isfinite(v):
-                raise InputFileError(path, f"'{raw}' is not a finite number", line=lineno, field=c)
-            nums.append(v)
-        if abs(nums[0]) > 90.0:
-            raise InputFileError(
-                path,
-                f"latitude {nums[0]} is outside ±90°; lat and lon look swapped",
-                line=lineno,
-                field="lat",
-            )
-        values.append(nums)
-        role = row[col["role"]].strip().lower() if "role" in col else ""
-        role = role or "control"
-        if role not in ROLES:
-            raise InputFileError(
-                path, f"role '{role}' is not one of {', '.join(ROLES)}", line=lineno, field="role"
-            )
-        roles.append(role)
-    arr = np.asarray(values, dtype=np.float64).reshape(-1, 6)
-    return ControlPairs.from_arrays(names, arr[:, 0], arr[:, 1], arr[:, 2], arr[:, 3:6], roles)
+    rows = read_control_table(path, geodetic="required", what="control pairs")
+    geo = np.array([r.geodetic for r in rows], dtype=np.float64).reshape(-1, 3)
+    local = np.array([r.local_m for r in rows], dtype=np.float64).reshape(-1, 3)
+    return ControlPairs.from_arrays(
+        [r.name for r in rows], geo[:, 0], geo[:, 1], geo[:, 2], local, [r.role for r in rows]
+    )
 
 
 def write_pairs_csv(pairs: ControlPairs, path: str | Path) -> None:
