@@ -36,7 +36,7 @@ def main() -> None:
     ap.add_argument("--amounts", type=float, nargs="+", default=[0.01, 0.02, 0.05, 0.10])
     ap.add_argument("--out", type=Path, default=Path("benchmarks/results/compare_settlement.json"))
     args = ap.parse_args()
-    from damwatch.compare.io import Cloud
+    from damwatch.clouds.io import Cloud
     from damwatch.compare.pipeline import change_map, epoch_change
     from damwatch.params import CompareParams, SettlementParams, SynthParams
     from damwatch.synth.scan import default_stations, simulate_scan

@@ -122,7 +122,7 @@ def main() -> None:
     after = _read_fields(cmp_out.distances_ply("after"))
     before = _read_fields(cmp_out.distances_ply("before"))
     cloud_truth = truth_distance(scene, after["points"])
-    from damwatch.compare.io import read_cloud
+    from damwatch.clouds.io import read_cloud
     from damwatch.compare.prepare import prepare_cloud
     from damwatch.params import CompareParams
 

@@ -10,7 +10,7 @@ Usage::
 
 Readers and their seed files (written once, small, under a temporary folder):
 
-* ``clouds``: :func:`damwatch.compare.io.read_cloud` on PLY (ascii, binary little- and
+* ``clouds``: :func:`damwatch.clouds.io.read_cloud` on PLY (ascii, binary little- and
   big-endian), PCD (ascii, binary, binary_compressed; open3d's writer), XYZ, CSV, LAS 1.2,
   1.3, 1.4 and LAZ (laspy, lazrs): a few hundred float64 points at UTM-sized coordinates;
 * ``thermal``: :func:`damwatch.thermal.read.read_thermal` on a 16-bit centi-kelvin TIFF, a
@@ -898,7 +898,7 @@ def _vm_bytes() -> int:
 
 
 def _cloud_facts(path: Path) -> Facts:
-    from damwatch.compare.io import read_cloud
+    from damwatch.clouds.io import read_cloud
 
     pts = read_cloud(path).points_m
     finite = np.all(np.isfinite(pts), axis=1)
@@ -911,7 +911,7 @@ def _cloud_facts(path: Path) -> Facts:
         "maxs": good.max(axis=0).tolist() if len(good) else [],
     }
     if path.suffix.lower() in (".las", ".laz"):  # the bounds this file's own header states
-        from damwatch.compare.las import read_las_header
+        from damwatch.clouds.las import read_las_header
 
         head = read_las_header(path)
         facts["header_bounds"] = [list(head.mins), list(head.maxs), list(head.scales)]
@@ -1057,7 +1057,7 @@ def worker_main(memory_gb: float) -> None:
     faulthandler.enable()  # a crash leaves its traceback in the worker's stderr (the crash's message)
     import torch
 
-    import damwatch.compare.io
+    import damwatch.clouds.io
     import damwatch.detect.data
     import damwatch.ingest.dji
     import damwatch.sfm.gcps

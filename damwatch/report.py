@@ -262,7 +262,7 @@ def render_report(
         The inspection's summary (``inspection.json``'s contents), read from ``run.summary``
         when ``None``.
     cloud
-        The SfM cloud in the dam frame (:class:`damwatch.compare.io.Cloud`), read from
+        The SfM cloud in the dam frame (:class:`damwatch.clouds.io.Cloud`), read from
         ``run.sfm.cloud`` when ``None`` and the file exists.
     """
     summary = summary or _read_json(run.summary)
@@ -272,7 +272,7 @@ def render_report(
     alerts = _read_csv(run.localise.table("alerts", ".csv"))
     seepage_geo = _read_json(run.thermal.anomalies_geojson)
     if cloud is None and run.sfm.cloud.is_file():
-        from damwatch.compare.io import read_cloud
+        from damwatch.clouds.io import read_cloud
 
         cloud = read_cloud(run.sfm.cloud)
     status = summary["status"]

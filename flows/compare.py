@@ -19,12 +19,12 @@ import numpy as np
 from prefect import flow
 
 from damwatch.atomic import write_json_atomic
+from damwatch.clouds.io import write_cloud
 from damwatch.compare.georef import gnss_cloud
 from damwatch.damconfig import DamConfig, load_dam_config
 from damwatch.dataset import CompareOutputs, EpochData, SfmOutputs
 from damwatch.errors import DamwatchError
 from damwatch.params import CompareParams, Params
-from damwatch.sfm.model import write_cloud
 from tasks.compare import (
     change_task,
     cloud_compare_task,
@@ -237,7 +237,7 @@ def _epoch_of(path: Path) -> str:
 
 
 def _centroid(path: Path, cp: CompareParams) -> Any:
-    from damwatch.compare.io import read_points
+    from damwatch.clouds.io import read_points
 
     return read_points(path, voxel_m=cp.voxel_m).mean(axis=0)
 

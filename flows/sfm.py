@@ -16,6 +16,7 @@ import numpy as np
 from prefect import flow
 
 from damwatch.atomic import write_json_atomic
+from damwatch.clouds.io import write_cloud
 from damwatch.damconfig import load_dam_config
 from damwatch.dataset import EpochData, SfmOutputs
 from damwatch.detect.boards import write_board_sightings
@@ -24,7 +25,6 @@ from damwatch.ingest.cameras import write_cameras_csv
 from damwatch.params import Params
 from damwatch.projection import Projection
 from damwatch.sfm.gcps import GcpObservation, read_gcp_table
-from damwatch.sfm.model import write_cloud
 from damwatch.sfm.observations import gcp_observations, marker_names, unused_gcp_files
 from damwatch.sfm.pairs import systematic_offset
 from damwatch.transform import gcp_only_params

@@ -17,7 +17,7 @@ import pandas as pd
 from prefect import task
 
 from damwatch import store
-from damwatch.compare.io import read_cloud
+from damwatch.clouds.io import read_cloud
 from damwatch.compare.pipeline import change_map, compare_clouds, distance_histogram, epoch_change
 from damwatch.compare.prepare import REGIONS
 from damwatch.dataset import CompareOutputs

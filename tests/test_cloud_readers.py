@@ -18,10 +18,10 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from damwatch.compare import io as cio
-from damwatch.compare import las as clas
-from damwatch.compare import lzf
-from damwatch.compare.io import CLOUD_SUFFIXES, ply_face_count, read_cloud
+from damwatch.clouds import io as cio
+from damwatch.clouds import las as clas
+from damwatch.clouds import lzf
+from damwatch.clouds.io import CLOUD_SUFFIXES, ply_face_count, read_cloud
 from damwatch.errors import InputFileError
 
 UTM = np.array([512_345.0, 3_456_789.0, 1_234.0])  # coordinates where float32 loses decimetres

@@ -13,9 +13,9 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy import stats as sps
 
-from damwatch.compare import io as cio
+from damwatch.clouds import io as cio
+from damwatch.clouds.io import Cloud, read_cloud, voxel_subsample, write_scalar_ply
 from damwatch.compare.distances import c2c, local_normals, m3c2, signed_distance
-from damwatch.compare.io import Cloud, read_cloud, voxel_subsample, write_scalar_ply
 from damwatch.compare.pipeline import compare_clouds, epoch_change, significant_areas
 from damwatch.compare.prepare import (
     REGIONS,

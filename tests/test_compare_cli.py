@@ -13,7 +13,7 @@ import pytest
 import yaml
 
 from damwatch import store
-from damwatch.compare.io import read_cloud
+from damwatch.clouds.io import read_cloud
 
 pytestmark = [pytest.mark.flow, pytest.mark.usefixtures("prefect_server")]  # the commands use its server
 

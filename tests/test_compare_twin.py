@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from damwatch.compare.io import Cloud
+from damwatch.clouds.io import Cloud
 from damwatch.compare.pipeline import epoch_change
 from damwatch.compare.prepare import REGIONS
 from damwatch.params import CompareParams, SettlementParams, SynthParams

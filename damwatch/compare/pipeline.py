@@ -30,8 +30,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from damwatch.clouds.io import Cloud, diverging_colours, voxel_subsample, write_scalar_ply
 from damwatch.compare.distances import M3c2Result, local_normals, m3c2, signed_distance
-from damwatch.compare.io import Cloud, diverging_colours, voxel_subsample, write_scalar_ply
 from damwatch.compare.prepare import (
     REGIONS,
     Prepared,

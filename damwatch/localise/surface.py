@@ -61,7 +61,7 @@ import numpy as np
 import open3d as o3d
 from numpy.typing import ArrayLike, NDArray
 
-from damwatch.compare.io import LAS_SUFFIXES, PLY_PCD_XYZ_SUFFIXES, ply_face_count, read_points
+from damwatch.clouds.io import LAS_SUFFIXES, PLY_PCD_XYZ_SUFFIXES, ply_face_count, read_points
 from damwatch.errors import ConfigError, DegenerateGeometryError, InputFileError
 from damwatch.robust import MAD_TO_SIGMA
 
@@ -384,7 +384,7 @@ class Surface:
             vertices, triangles = _read_ply_mesh(src)
             return cls.from_mesh(vertices, triangles, source=str(src))
         if suffix in PLY_PCD_XYZ_SUFFIXES + LAS_SUFFIXES:
-            points = read_points(src)  # the readers of damwatch.compare.io
+            points = read_points(src)  # the readers of damwatch.clouds.io
         else:
             raise InputFileError(
                 src,

@@ -16,15 +16,13 @@ a millimetre), with the plan coordinates divided by the map's point scale at the
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from pathlib import Path
 
 import numpy as np
 from numpy.typing import NDArray
 
 from damwatch.camera import Intrinsics, Pose
-from damwatch.errors import DamwatchError
 
-__all__ = ["SfmModel", "Similarity", "View", "write_cloud"]
+__all__ = ["SfmModel", "Similarity", "View"]
 
 FloatArray = NDArray[np.float64]
 
@@ -131,26 +129,3 @@ class SfmModel:
         """Names and camera centres, shape (n, 3), in ``frame``."""
         names = sorted(self.views)
         return names, np.array([self.views[n].pose.center_m for n in names]).reshape(-1, 3)
-
-
-def write_cloud(points_m: FloatArray, colours: NDArray[np.uint8], path: Path) -> Path:
-    """Write a coloured point cloud as a binary PLY (open3d).
-
-    Parameters
-    ----------
-    points_m
-        ``(n, 3)`` coordinates, metres, in whatever frame the caller names in the file's name.
-    colours
-        ``(n, 3)`` RGB, 0–255, or empty for none.
-    path
-        Output file.
-    """
-    import open3d as o3d
-
-    cloud = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(np.asarray(points_m, dtype=np.float64)))
-    if len(colours):
-        cloud.colors = o3d.utility.Vector3dVector(np.asarray(colours, dtype=np.float64) / 255.0)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    if not o3d.io.write_point_cloud(path, cloud, write_ascii=False):
-        raise DamwatchError(f"{path}: the cloud could not be written; is the folder writable?")
-    return path

@@ -24,7 +24,7 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
-from damwatch.compare._tables import quote
+from damwatch.clouds._tables import quote
 from damwatch.errors import InputFileError
 
 __all__ = ["read_text"]

@@ -16,7 +16,7 @@ Bodies:
   bytes after the header before anything is allocated ("truncated: …"), and room for
   another record after them is refused (a damaged count);
 * ``DATA binary_compressed``: ``uint32`` compressed size, ``uint32`` uncompressed size,
-  then one LZF block (:mod:`damwatch.compare.lzf`) holding the fields one after the
+  then one LZF block (:mod:`damwatch.clouds.lzf`) holding the fields one after the
   other (all ``x``, then all ``y``, …). The uncompressed size must be ``POINTS ×``
   the record size and the compressed size must fit in the file, before decompressing.
 
@@ -35,8 +35,8 @@ from typing import NoReturn
 import numpy as np
 from numpy.typing import NDArray
 
-from damwatch.compare import lzf
-from damwatch.compare._tables import check_body_size, check_no_surplus, quote, read_ascii_table
+from damwatch.clouds import lzf
+from damwatch.clouds._tables import check_body_size, check_no_surplus, quote, read_ascii_table
 from damwatch.errors import InputFileError
 
 __all__ = ["PCD_HEADER_MAX_BYTES", "PcdField", "PcdHeader", "read_pcd", "read_pcd_header"]

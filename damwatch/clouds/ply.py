@@ -34,7 +34,7 @@ from typing import NoReturn
 import numpy as np
 from numpy.typing import NDArray
 
-from damwatch.compare._tables import (
+from damwatch.clouds._tables import (
     check_body_size,
     check_no_surplus,
     colour_channel,

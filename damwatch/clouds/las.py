@@ -14,8 +14,8 @@ count; a legacy count that is neither 0 nor equal is refused):
   :data:`LAZ_POINTS_PER_BYTE_MAX` points per byte of point data.
 
 :func:`read_las` then reads the points with laspy in chunks (thinning each by voxel as
-it goes, see :func:`damwatch.compare.io.read_cloud`): an uncompressed LAS in this
-process; a LAZ in a child Python process (:mod:`damwatch.compare._laz_child`), because
+it goes, see :func:`damwatch.clouds.io.read_cloud`): an uncompressed LAS in this
+process; a LAZ in a child Python process (:mod:`damwatch.clouds._laz_child`), because
 a damaged LAZ can make the ``lazrs`` decoder raise, panic or abort the whole process.
 The child hands back float64 arrays through ``.npy`` files; an exception there becomes
 "the LAZ data cannot be decoded (…)", a child killed by a signal "the LAZ decoder
@@ -40,8 +40,8 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
-from damwatch.compare._tables import check_body_size, quote
-from damwatch.compare.voxel import voxel_subsample
+from damwatch.clouds._tables import check_body_size, quote
+from damwatch.clouds.voxel import voxel_subsample
 from damwatch.errors import InputFileError
 
 __all__ = [
@@ -310,7 +310,7 @@ def read_points_chunked(
         Its header.
     voxel_m
         Voxel side, metres, or None for every point (see
-        :func:`damwatch.compare.voxel.voxel_subsample`).
+        :func:`damwatch.clouds.voxel.voxel_subsample`).
     chunk_points
         Points per chunk.
 
@@ -437,7 +437,7 @@ def one_line(exc: BaseException) -> str:
 
 _CHILD_CODE = (
     "import sys; sys.path.insert(0, sys.argv[1]); "
-    "from damwatch.compare._laz_child import main; sys.exit(main(sys.argv[2:]))"
+    "from damwatch.clouds._laz_child import main; sys.exit(main(sys.argv[2:]))"
 )
 
 

@@ -1,7 +1,7 @@
-"""The LAZ decoder's child process (see :func:`damwatch.compare.las.read_las`).
+"""The LAZ decoder's child process (see :func:`damwatch.clouds.las.read_las`).
 
 Run as ``python -c … SRC OUT_DIR VOXEL CHUNK [--abort-for-test]``: reads ``SRC`` with
-:func:`damwatch.compare.las.read_points_chunked` (``VOXEL`` metres or ``none``, ``CHUNK``
+:func:`damwatch.clouds.las.read_points_chunked` (``VOXEL`` metres or ``none``, ``CHUNK``
 points at a time) and writes ``OUT_DIR/points.npy`` (float64, shape (n, 3)),
 ``OUT_DIR/colours.npy`` (uint8, shape (n, 3) or (0, 3)) and ``OUT_DIR/result.json``
 (``{"n_read": n, "error": null}``, or ``{"error": {"kind": "input"|"decode",
@@ -26,7 +26,7 @@ def main(argv: list[str]) -> int:
     src, out_dir, voxel, chunk = Path(argv[0]), Path(argv[1]), argv[2], int(argv[3])
     if "--abort-for-test" in argv[4:]:
         os.abort()
-    from damwatch.compare.las import one_line, read_las_header, read_points_chunked
+    from damwatch.clouds.las import one_line, read_las_header, read_points_chunked
     from damwatch.errors import InputFileError
 
     error: dict[str, str] | None = None

@@ -14,16 +14,16 @@ or hostile file is refused with an :class:`~damwatch.errors.InputFileError` (one
 naming the file and what is wrong) and never crashes the process or comes back with
 made-up points:
 
-* ``.ply`` (without faces): :mod:`damwatch.compare.ply`, ascii and binary (both byte
+* ``.ply`` (without faces): :mod:`damwatch.clouds.ply`, ascii and binary (both byte
   orders); ``x y z`` float or double, read as stored into float64; colours where present.
-* ``.pcd``: :mod:`damwatch.compare.pcd`, ``DATA ascii``, ``binary`` and
-  ``binary_compressed`` (LZF, :mod:`damwatch.compare.lzf`); colours from ``rgb``.
+* ``.pcd``: :mod:`damwatch.clouds.pcd`, ``DATA ascii``, ``binary`` and
+  ``binary_compressed`` (LZF, :mod:`damwatch.clouds.lzf`); colours from ``rgb``.
 * ``.xyz``, ``.xyzn``, ``.xyzrgb``, ``.pts``, ``.csv``, ``.txt``:
-  :mod:`damwatch.compare.text`, delimited text (comma, semicolon, tab or blanks), the
+  :mod:`damwatch.clouds.text`, delimited text (comma, semicolon, tab or blanks), the
   first three numeric columns are X, Y, Z read as float64; a first line that is not
   numbers is a header (a ``.pts`` count line is checked); colours of ``.xyzrgb`` and
   ``.pts``.
-* ``.las``, ``.laz``: :mod:`damwatch.compare.las`, the public header and VLRs checked
+* ``.las``, ``.laz``: :mod:`damwatch.clouds.las`, the public header and VLRs checked
   first, then laspy (LAZ through the ``lazrs`` backend, decoded in a child process so
   that a decoder crash is an error, not the end of the run), read in chunks of
   :data:`LAS_CHUNK_POINTS`; with ``voxel_m`` each chunk is thinned as it is read (one
@@ -57,12 +57,12 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
-from damwatch.compare.las import one_line, read_las
-from damwatch.compare.pcd import read_pcd
-from damwatch.compare.ply import read_ply, read_ply_header
-from damwatch.compare.text import read_text
-from damwatch.compare.voxel import voxel_subsample
-from damwatch.errors import InputFileError
+from damwatch.clouds.las import one_line, read_las
+from damwatch.clouds.pcd import read_pcd
+from damwatch.clouds.ply import read_ply, read_ply_header
+from damwatch.clouds.text import read_text
+from damwatch.clouds.voxel import voxel_subsample
+from damwatch.errors import DamwatchError, InputFileError
 
 __all__ = [
     "CLOUD_SUFFIXES",
@@ -76,6 +76,7 @@ __all__ = [
     "read_cloud",
     "read_points",
     "voxel_subsample",
+    "write_cloud",
     "write_scalar_ply",
 ]
 
@@ -211,7 +212,7 @@ def ply_face_count(path: Path) -> int:
     ------
     InputFileError
         If the file does not start like a PLY or its header is malformed (see
-        :func:`damwatch.compare.ply.read_ply_header`).
+        :func:`damwatch.clouds.ply.read_ply_header`).
     """
     return read_ply_header(Path(path)).count("face")
 
@@ -294,3 +295,26 @@ def write_scalar_ply(
         fh.write(("\n".join(header) + "\n").encode("ascii"))
         fh.write(data.tobytes())
     return out
+
+
+def write_cloud(points_m: FloatArray, colours: NDArray[np.uint8], path: Path) -> Path:
+    """Write a coloured point cloud as a binary PLY (open3d).
+
+    Parameters
+    ----------
+    points_m
+        ``(n, 3)`` coordinates, metres, in whatever frame the caller names in the file's name.
+    colours
+        ``(n, 3)`` RGB, 0–255, or empty for none.
+    path
+        Output file.
+    """
+    import open3d as o3d
+
+    cloud = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(np.asarray(points_m, dtype=np.float64)))
+    if len(colours):
+        cloud.colors = o3d.utility.Vector3dVector(np.asarray(colours, dtype=np.float64) / 255.0)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    if not o3d.io.write_point_cloud(path, cloud, write_ascii=False):
+        raise DamwatchError(f"{path}: the cloud could not be written; is the folder writable?")
+    return path
