@@ -101,7 +101,11 @@ def _transform(doc: dict[str, Any] | None, source: str) -> str:
     head = (
         f"<p>{html.escape(doc.get('model', '?'))} in {html.escape(str(doc.get('crs', {}).get('srs', '?')))}"
     )
-    head += f"; {html.escape(source)}; σ₀ (plan, height) = {s0} m</p>"
+    if isinstance(s0, list | tuple) and s0:
+        sigma = " / ".join("-" if v is None else f"{1000.0 * float(v):.1f}" for v in s0) + " mm"
+    else:
+        sigma = "-" if s0 is None else f"{1000.0 * float(s0):.1f} mm"
+    head += f"; {html.escape(source)}; σ₀ (plan / height) = {sigma}</p>"
     return head + _table(params, 9) + _table(summary)
 
 

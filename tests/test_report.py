@@ -35,3 +35,31 @@ def test_an_inspection_without_outputs_renders_its_stages_and_notes(tmp_path: Pa
     assert "no GCP registration: no registration.json" in page and "no transform" in page
     assert "no people located" in page and "no cloud" in page
     assert page.count("data:image/png;base64,") == 1  # the plan view alone
+
+
+def test_the_transform_s_precision_reads_in_millimetres(tmp_path: Path) -> None:
+    dam = InspectionOutputs(tmp_path / "R", "east")
+    run = dam.epoch("2024-05-06")
+    transform = tmp_path / "transform.json"
+    transform.write_text(
+        json.dumps(
+            {
+                "model": "four_param",
+                "crs": {"srs": "EPSG:4544"},
+                "parameters": {"theta_deg": 31.967568},
+                "report": {"sigma0_m": [0.003378002290784917, 0.010069606361865867], "summary": []},
+            }
+        )
+    )
+    summary = {
+        "epoch": "2024-05-06",
+        "status": "complete",
+        "seconds": 3.0,
+        "transform": str(transform),
+        "transform_source": "fitted on this flight",
+        "stages": {"sfm": {"status": "done", "registered": 10, "images": 10, "seconds": 1.23456}},
+    }
+    cfg = DamConfig(name="east", footprint=[(0, 0), (10, 0), (10, 10)])
+    page = render_report(EpochData(tmp_path / "flight"), run, dam, cfg, summary=summary)
+    assert "σ₀ (plan / height) = 3.4 / 10.1 mm" in page and "0.00337800" not in page
+    assert "10 of 10 images registered · 1.23 s" in page  # the run's stages in words
