@@ -27,6 +27,7 @@ from damwatch.damconfig import DamConfig
 from damwatch.dataset import EpochData, EpochRun, InspectionOutputs
 from damwatch.plots import figure
 from damwatch.run_summary import stage_rows
+from damwatch.transform.report import sigma0_mm
 
 __all__ = ["MAX_3D_POINTS", "MAX_THUMBNAILS", "render_report", "write_report"]
 
@@ -101,11 +102,7 @@ def _transform(doc: dict[str, Any] | None, source: str) -> str:
     head = (
         f"<p>{html.escape(doc.get('model', '?'))} in {html.escape(str(doc.get('crs', {}).get('srs', '?')))}"
     )
-    if isinstance(s0, list | tuple) and s0:
-        sigma = " / ".join("-" if v is None else f"{1000.0 * float(v):.1f}" for v in s0) + " mm"
-    else:
-        sigma = "-" if s0 is None else f"{1000.0 * float(s0):.1f} mm"
-    head += f"; {html.escape(source)}; σ₀ (plan / height) = {sigma}</p>"
+    head += f"; {html.escape(source)}; σ₀ (plan / height) = {sigma0_mm(s0 or [None, None])}</p>"
     return head + _table(params, 9) + _table(summary)
 
 

@@ -719,3 +719,24 @@ def test_las_14_with_extra_bytes_vlrs_and_evlrs_reads_exactly(tmp_path: Path, su
     path = tmp_path / f"x{suffix}"
     las.write(str(path))
     np.testing.assert_allclose(read_cloud(path).points_m, pts, atol=1e-6)
+
+
+def test_a_written_cloud_reads_back_exactly(tmp_path: Path) -> None:
+    """The SfM stage's coloured PLY (write_cloud): the same points and colours through our
+    reader and open3d's; without colours, none; an unwritable place is a damwatch error."""
+    from damwatch.clouds.io import write_cloud
+    from damwatch.errors import DamwatchError
+
+    rng = np.random.default_rng(4)
+    pts = rng.normal(size=(50, 3)) * 100.0
+    rgb = rng.integers(0, 256, size=(50, 3), dtype=np.uint8)
+    path = write_cloud(pts, rgb, tmp_path / "sub" / "cloud.ply")
+    back = read_cloud(path)
+    np.testing.assert_array_equal(back.points_m, pts)
+    np.testing.assert_array_equal(back.colours, rgb)
+    np.testing.assert_array_equal(o3d.t.io.read_point_cloud(str(path)).point["positions"].numpy(), pts)
+    bare = read_cloud(write_cloud(pts, np.zeros((0, 3), np.uint8), tmp_path / "bare.ply"))
+    assert bare.colours.shape == (0, 3)
+    (tmp_path / "file").write_text("x")
+    with pytest.raises(DamwatchError, match="could not be written"):
+        write_cloud(pts, rgb, tmp_path / "file" / "cloud.ply")

@@ -298,7 +298,7 @@ def write_scalar_ply(
 
 
 def write_cloud(points_m: FloatArray, colours: NDArray[np.uint8], path: Path) -> Path:
-    """Write a coloured point cloud as a binary PLY (open3d).
+    """Write a coloured point cloud as a binary PLY (:func:`write_scalar_ply` without fields).
 
     Parameters
     ----------
@@ -307,14 +307,16 @@ def write_cloud(points_m: FloatArray, colours: NDArray[np.uint8], path: Path) ->
     colours
         ``(n, 3)`` RGB, 0–255, or empty for none.
     path
-        Output file.
-    """
-    import open3d as o3d
+        Output file; its folder is created.
 
-    cloud = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(np.asarray(points_m, dtype=np.float64)))
-    if len(colours):
-        cloud.colors = o3d.utility.Vector3dVector(np.asarray(colours, dtype=np.float64) / 255.0)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    if not o3d.io.write_point_cloud(path, cloud, write_ascii=False):
-        raise DamwatchError(f"{path}: the cloud could not be written; is the folder writable?")
-    return path
+    Raises
+    ------
+    DamwatchError
+        The file cannot be written.
+    """
+    try:
+        return write_scalar_ply(path, points_m, {}, colours=colours if len(colours) else None)
+    except OSError as exc:
+        raise DamwatchError(
+            f"{path}: the cloud could not be written ({exc.strerror or exc}); is the folder writable?"
+        ) from None

@@ -40,20 +40,10 @@ def save_fence(out: LocaliseOutputs, fenced: Mapping[str, pd.DataFrame]) -> dict
     write_geojson(points_geojson(alerts, properties=ALERT_PROPERTIES), out.table("alerts", ".geojson"))
     write_geojson(points_geojson(dwell, properties=DWELL_PROPERTIES), out.table("dwell", ".geojson"))
     write_geojson(cells_geojson(hotspots), out.hotspots)
-    by_rule = alerts.groupby(["rule", "status"]).size() if len(alerts) else pd.Series(dtype=int)
+    by_rule = (alerts["rule"].astype(str) + "/" + alerts["status"].astype(str)).value_counts().sort_index()
     return {
         "alerts": len(alerts),
-        "alerts_by_rule": {
-            f"{rule}/{status}": int(n)
-            for rule, status, n in zip(
-                by_rule.index.get_level_values(0),
-                by_rule.index.get_level_values(1),
-                by_rule.to_numpy(),
-                strict=True,
-            )
-        }
-        if len(by_rule)
-        else {},
+        "alerts_by_rule": {str(k): int(n) for k, n in by_rule.items()},
         "dwell_records": len(dwell),
         "hotspot_cells": len(hotspots),
     }

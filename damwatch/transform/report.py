@@ -10,6 +10,7 @@ error) and LE90 (the 90th percentile of |dZ|). Outliers are listed, never summar
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -19,7 +20,7 @@ from numpy.typing import NDArray
 
 from damwatch.transform.pairs import ControlPairs
 
-__all__ = ["ResidualReport", "build_report", "summarise"]
+__all__ = ["ResidualReport", "build_report", "sigma0_mm", "summarise"]
 
 FloatArray = NDArray[np.float64]
 
@@ -178,12 +179,24 @@ class ResidualReport:
                 f"{g['group']:<14}{int(g['n']):>4}" + "".join(f"{float(g[c]) * mm:9.1f}" for c in cols)
             )
         cond = ", ".join(f"{k} {v:.3g}" for k, v in self.condition.items())
-        s0 = " / ".join("n/a" if not math.isfinite(v) else f"{v * mm:.1f}" for v in self.sigma0_m)
         lines.append("")
-        lines.append(f"parameters {self.n_params}; sigma0 planar/vertical {s0} mm; condition: {cond}")
+        s0 = sigma0_mm(self.sigma0_m)
+        lines.append(f"parameters {self.n_params}; sigma0 planar/vertical {s0}; condition: {cond}")
         if self.outliers:
             lines.append(f"outliers (not used): {', '.join(self.outliers)}")
         return "\n".join(lines)
+
+
+def sigma0_mm(sigma0_m: Sequence[float | None]) -> str:
+    """σ₀ (plan, height) in millimetres to 0.1 mm, ``n/a`` where unknown.
+
+    >>> sigma0_mm([0.003378, None])
+    '3.4 / n/a mm'
+    """
+    return (
+        " / ".join("n/a" if v is None or not math.isfinite(v) else f"{1000.0 * v:.1f}" for v in sigma0_m)
+        + " mm"
+    )
 
 
 def build_report(
