@@ -88,12 +88,11 @@ stages:
     params:
       - detect.kfold
       - detect.predict.iou_thres  # the folds' overlap suppression, as the pipeline's
-      - params.yaml: &training  # what decides the weights (DetectParams.TRAINING_FIELDS)
+      - params.yaml: &training  # what decides the weights (DetectParams.TRAINING_FIELDS) but its length
           - detect.variant
           - detect.scale
           - detect.box_loss
           - detect.imgsz
-          - detect.epochs
           - detect.batch
           - detect.lr0
           - detect.lrf
@@ -140,6 +139,8 @@ stages:
       - damwatch/store.py
     params:
       - detect.predict.iou_thres  # the validation curve's overlap suppression
+      - detect.epochs  # the shipped model's length (a fold's is detect.kfold.epochs)
+      - detect.extended_from_epochs
       - params.yaml: *training
     outs:
       - data/models/detector.safetensors:

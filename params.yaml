@@ -374,7 +374,12 @@ detect:                     # the pedestrian detector (issue 12): model and trai
   box_loss: wiou3           # ciou or wiou3 (Wise-IoU v3, the paper's).
   imgsz: 320                # Training input side, pixels, a multiple of 32 (the paper: 960).
   # Training length and images per step (the paper: 200 epochs at 960 px on a GPU).
-  epochs: 20
+  epochs: 32
+  # A schedule lengthened after it ran: a finished run of this many epochs (its rate decayed over
+  # them to lr0 · lrf) trains on to epochs, the rate restarting where a schedule of epochs is at
+  # that epoch (a warm restart; its checkpoint is kept, so a lengthened model trains only the new
+  # epochs).
+  extended_from_epochs: 20
   batch: 16
   # SGD learning rate, and the share of it reached at the last epoch (linear decay: the last epoch's
   # rate is lr0 · lrf; the paper: lr0 0.01, weight decay 0.0005).
@@ -422,7 +427,9 @@ detect:                     # the pedestrian detector (issue 12): model and trai
   kfold:                    # K-fold cross-validation (the paper: k = 5)
     k: 5                    # Folds (the paper: 5); images of one source scene always share a fold.
     seed: 0                 # Of the order in which equal-sized scenes are dealt to folds.
-    epochs: 2               # Each fold model's epochs; null: the shipped model's (detect.epochs).
+    # Each fold model's epochs, in one schedule; the folds use nothing of the shipped model's length
+    # (detect.epochs, detect.extended_from_epochs).
+    epochs: 2
   predict:                  # running the detector on a flight's images
     # The model: a .safetensors file with its JSON sidecar; a relative path is looked up from the
     # working folder, then from damwatch's own folder (the shipped

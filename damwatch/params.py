@@ -955,13 +955,15 @@ class KFoldParams(_Section):
     seed
         Of the order in which equal-sized scenes are dealt to folds.
     epochs
-        Each fold model's epochs; ``null``: the shipped model's (``detect.epochs``). Fewer
-        cost k times less: a cheaper estimate of the spread, of a shorter recipe.
+        Each fold model's epochs, in one schedule; the folds use nothing of the shipped
+        model's length (``detect.epochs``, ``detect.extended_from_epochs``). Fewer than the
+        shipped model's cost k times less: a cheaper estimate of the spread, of a shorter
+        recipe.
     """
 
     k: int = Field(5, ge=2, le=20)
     seed: int = Field(0, ge=0)
-    epochs: int | None = Field(2, ge=1, le=1000)
+    epochs: int = Field(2, ge=1, le=1000)
 
 
 class PredictParams(_Section):
@@ -1030,6 +1032,13 @@ class DetectParams(_Section):
         Training input side, pixels, a multiple of 32 (the paper: 960).
     epochs, batch
         Training length and images per step (the paper: 200 epochs at 960 px on a GPU).
+    extended_from_epochs
+        A schedule lengthened after it ran: a finished run of this many epochs (its rate
+        decayed over them to ``lr0 · lrf``) trains on to ``epochs``, the rate restarting where
+        a schedule of ``epochs`` is at that epoch (a warm restart; its checkpoint is kept, so
+        a lengthened model trains only the new epochs). ``null``: one schedule of ``epochs``,
+        which is also what ``epochs`` given without this means. The shipped model: 20
+        epochs lengthened to 32.
     lr0, lrf
         SGD learning rate, and the share of it reached at the last epoch (linear decay: the
         last epoch's rate is ``lr0 · lrf``; the paper: ``lr0`` 0.01, weight decay 0.0005).
@@ -1069,7 +1078,8 @@ class DetectParams(_Section):
     scale: Literal["n", "s"] = "n"
     box_loss: Literal["ciou", "wiou3"] = "wiou3"
     imgsz: int = Field(320, ge=32, le=4096, multiple_of=32)
-    epochs: int = Field(20, ge=1, le=1000)
+    epochs: int = Field(32, ge=1, le=1000)
+    extended_from_epochs: int | None = Field(20, ge=1, le=1000)
     batch: int = Field(16, ge=1, le=512)
     lr0: float = Field(0.01, gt=0, le=1)
     lrf: float = Field(0.01, gt=0, le=1)
@@ -1098,10 +1108,30 @@ class DetectParams(_Section):
     predict: PredictParams = PredictParams()
 
     TRAINING_FIELDS: ClassVar[tuple[str, ...]] = ()  # filled below: what decides the weights
+    LENGTH_FIELDS: ClassVar[tuple[str, ...]] = ("epochs", "extended_from_epochs")
+    """The shipped model's schedule length: a fold's is ``kfold.epochs`` instead."""
+
+    @model_validator(mode="before")
+    @classmethod
+    def _epochs_alone_are_one_schedule(cls, data: Any) -> Any:
+        if isinstance(data, dict) and "epochs" in data and "extended_from_epochs" not in data:
+            return {**data, "extended_from_epochs": None}
+        return data
+
+    @model_validator(mode="after")
+    def _extension_is_shorter(self) -> Self:
+        if self.extended_from_epochs is not None and self.extended_from_epochs >= self.epochs:
+            raise ValueError(
+                f"extended_from_epochs ({self.extended_from_epochs}) must be fewer than epochs "
+                f"({self.epochs}): it is the finished run that the schedule lengthens"
+            )
+        return self
 
     def kfold_training(self) -> dict[str, Any]:
-        """:meth:`training` with the fold models' own epochs where ``kfold.epochs`` sets them."""
-        return self.training() | ({"epochs": self.kfold.epochs} if self.kfold.epochs else {})
+        """The fold models' training values: :meth:`training` with one schedule of
+        ``kfold.epochs`` (nothing of the shipped model's length)."""
+        kept = set(self.TRAINING_FIELDS) - set(self.LENGTH_FIELDS)
+        return self.model_dump(mode="json", include=kept) | {"epochs": self.kfold.epochs}
 
     def training(self) -> dict[str, Any]:
         """The values that decide the trained weights (not the data, folds or inference)."""

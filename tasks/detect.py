@@ -155,7 +155,7 @@ def train_task(
 
     The key holds the datasets' and the assignment's contents, the fold, the training
     values (:meth:`DetectParams.training`) and this module's code; a killed run resumes
-    from its last epoch's checkpoint.
+    from its last epoch's checkpoint (a lengthened schedule's first part too).
 
     Returns
     -------
@@ -190,13 +190,12 @@ def train_task(
         "nms_iou": nms_iou,
     }
     workdir = detect_workdir(Path(cache_root), f"train-{label}", inputs)
-    resume = (workdir / "last.safetensors").is_file() and (workdir / "last.json").is_file()
     result = fit_detector(
         train_items,
         dataset.names,
         params,
         workdir,
-        resume=resume,
+        resume=True,
         extra={"fold": fold},
         stage=f"train {label}",
         val_items=read_dataset(val).items if val else (),

@@ -68,7 +68,7 @@ def _tiny_detector(params: Path) -> None:
     """The detector stages at a budget of seconds (what they compute is tested elsewhere)."""
     doc = yaml.safe_load(params.read_text())
     d = doc["detect"]
-    d.update(imgsz=64, epochs=1, batch=4, variant="yolov8")
+    d.update(imgsz=64, epochs=1, extended_from_epochs=None, batch=4, variant="yolov8")
     d["data"].update(images=8, val_images=3, test_images=3)
     d["kfold"].update(k=2, epochs=1)
     params.write_text(yaml.safe_dump(doc, sort_keys=False))
@@ -156,16 +156,29 @@ def test_the_shipped_detector_is_what_the_lock_says(tmp_path: Path) -> None:
 
 def test_the_training_params_are_those_dvc_watches() -> None:
     """The train and kfold stages list exactly the values that decide the weights, and the
-    overlap suppression their scores (the folds', the validation curve's) are made with."""
+    overlap suppression their scores (the folds', the validation curve's) are made with; the
+    folds' length is ``detect.kfold.epochs``, not the shipped model's."""
     from damwatch.params import DetectParams
 
     spec = yaml.safe_load((REPO / "dvc.yaml").read_text())["stages"]
     want = {f"detect.{n}" for n in DetectParams.TRAINING_FIELDS}
-    for stage in ("kfold", "train"):
+    length = {f"detect.{n}" for n in DetectParams.LENGTH_FIELDS}
+    for stage, values in (("kfold", want - length), ("train", want)):
         listed = set()
         for entry in spec[stage]["params"]:
             listed |= set(entry["params.yaml"]) if isinstance(entry, dict) else {entry}
-        assert listed - {"detect.kfold"} == want | {"detect.predict.iou_thres"}, stage
+        assert listed - {"detect.kfold"} == values | {"detect.predict.iou_thres"}, stage
+
+
+def test_the_folds_train_nothing_of_the_shipped_models_length() -> None:
+    """What the kfold stage does not list cannot change a fold's training values."""
+    from damwatch.params import DetectParams
+
+    base = DetectParams(epochs=20)
+    longer = DetectParams(epochs=32, extended_from_epochs=20)
+    assert base.kfold_training() == longer.kfold_training()
+    assert base.kfold_training()["epochs"] == base.kfold.epochs
+    assert set(base.kfold_training()) == set(DetectParams.TRAINING_FIELDS) - {"extended_from_epochs"}
 
 
 STAGE_CODE = {

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import shutil
 from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -17,12 +18,13 @@ from damwatch.detect.data import LabelledImage, load_sample
 from damwatch.detect.metrics import evaluate
 from damwatch.detect.model import build_model
 from damwatch.detect.predict import ModelPredictor
-from damwatch.detect.train import TrainResult, train
+from damwatch.detect.train import CHECKPOINT, TrainResult, train
+from damwatch.detect.weights import sidecar_path
 from damwatch.errors import ConfigError
 from damwatch.params import DetectParams
 from damwatch.progress import advance
 
-__all__ = ["dataset_hash", "fit_detector", "training_hash", "validation_scorer"]
+__all__ = ["dataset_hash", "fit_detector", "lengthened", "training_hash", "validation_scorer"]
 
 VAL_CONF = 0.001
 """Score threshold of the per-epoch validation: the whole PR curve."""
@@ -61,6 +63,11 @@ def fit_detector(
     letterboxed to ``params.imgsz``; the weights land in ``out_dir`` (see
     :func:`damwatch.detect.train.train`).
 
+    A lengthened schedule (``params.extended_from_epochs`` = n) first trains the n-epoch run
+    in ``out_dir/first-n-epochs``, then continues its last checkpoint in ``out_dir`` to
+    ``params.epochs`` (:func:`lengthened`). ``resume`` continues each part from its own
+    checkpoint where one exists and starts it afresh where none does.
+
     The sidecar records ``names``, ``data_sha256`` (:func:`dataset_hash`),
     ``training_sha256`` (:func:`training_hash`), ``n_images``, ``n_boxes`` and ``extra``.
     Each finished epoch advances the progress of ``stage`` (:mod:`damwatch.progress`).
@@ -93,20 +100,68 @@ def fit_detector(
         if on_epoch is not None:
             on_epoch(row)
 
+    validate = None
+    if val_items:
+        validate = validation_scorer([load_sample(i, params.imgsz) for i in val_items], iou_thres)
+    out = Path(out_dir)
     advance(stage, 0, params.epochs)
+    if params.extended_from_epochs is not None and not (resume and _has_checkpoint(out)):
+        first, short = lengthened(params)
+        part = out / f"first-{first}-epochs"
+        done = train(
+            model,
+            samples,
+            short,
+            part,
+            resume=resume and _has_checkpoint(part),
+            stop_after_epochs=stop_after_epochs,
+            sidecar_extra=side,
+            on_epoch=epoch_done,
+            validate=validate,
+        )
+        if len(done.history) < first:  # stopped inside the first part
+            return done
+        out.mkdir(parents=True, exist_ok=True)
+        for src in (part / CHECKPOINT, sidecar_path(part / CHECKPOINT)):
+            shutil.copyfile(src, out / src.name)
+        model, resume = build_model(params.variant, params.scale, len(names), seed=params.seed), True
     return train(
         model,
         samples,
         params,
-        out_dir,
-        resume=resume,
+        out,
+        resume=resume and _has_checkpoint(out),
         stop_after_epochs=stop_after_epochs,
         sidecar_extra=side,
         on_epoch=epoch_done,
-        validate=validation_scorer([load_sample(i, params.imgsz) for i in val_items], iou_thres)
-        if val_items
-        else None,
+        validate=validate,
     )
+
+
+def _has_checkpoint(folder: Path) -> bool:
+    """A whole checkpoint in ``folder``: the tensors and their sidecar (a run killed between
+    the two writes left neither usable)."""
+    return (folder / CHECKPOINT).is_file() and sidecar_path(folder / CHECKPOINT).is_file()
+
+
+def lengthened(params: DetectParams) -> tuple[int, DetectParams]:
+    """The finished run that a lengthened schedule continues: its epochs, and its params
+    (one schedule of ``params.extended_from_epochs`` epochs, the rest as ``params``).
+
+    Raises
+    ------
+    ConfigError
+        ``params`` is one schedule (``extended_from_epochs`` is ``None``), or its first part
+        is not shorter than the whole.
+    """
+    first = params.extended_from_epochs
+    if first is None:
+        raise ConfigError("detector training: the schedule is not lengthened (extended_from_epochs is null)")
+    if first >= params.epochs:  # a model_copy skips the params' own check
+        raise ConfigError(
+            f"detector training: extended_from_epochs ({first}) must be fewer than epochs ({params.epochs})"
+        )
+    return first, params.model_copy(update={"epochs": first, "extended_from_epochs": None})
 
 
 def validation_scorer(
