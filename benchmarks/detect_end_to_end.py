@@ -154,11 +154,11 @@ def main() -> None:
                 labels=epoch.labels if source == "true_labels" else None, weights=weights,
             )  # fmt: skip
             seconds = time.perf_counter() - t0
-            row: dict[str, Any] = {"seconds": round(seconds, 1), "targets": summary["targets"]}
+            row: dict[str, Any] = {"seconds": round(seconds, 1), "targets": summary.targets}
             if source == "true_labels":
                 owner = {k[1]: v for k, v in label_owners(twin.path).items()}
             else:
-                m = match_flight(Path(summary["labels"]), boxes, sizes)
+                m = match_flight(Path(str(summary.labels)), boxes, sizes)
                 owner = m.owner
                 row |= {
                     "detections": m.detections,
@@ -167,7 +167,7 @@ def main() -> None:
                     "recall_iou50": float(m.boxes["found"].mean()) if len(m.boxes) else None,
                     "recall_centre": float(m.boxes["centre_hit"].mean()) if len(m.boxes) else None,
                     "recall_by_size": recall_by_size(m.boxes),
-                    "seconds_per_image": summary["detect"]["seconds_per_image"],
+                    "seconds_per_image": summary.detect.seconds_per_image if summary.detect else None,
                 }
             row["fence"] = fence_scores(out, owner, truth[truth["epoch"] == epoch.id], fence)
             runs[source] = row

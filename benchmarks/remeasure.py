@@ -146,8 +146,12 @@ def run_dam(dam: str, work: Path, params: Params, per_gcp: int) -> dict[str, Any
         },
         "remeasure": rem,
         "fence": _fence_check(twin, loc_out),
-        "localise": {k: summary[k] for k in ("images_used", "targets", "by_method")}
-        | {"unlocated": len(summary["unlocated"])},
+        "localise": {
+            "images_used": summary.images_used,
+            "targets": summary.targets,
+            "by_method": dict(summary.by_method),
+            "unlocated": len(summary.unlocated),
+        },
         "seconds": {
             "sfm_flow": round(sfm_s, 1),
             "remeasure": round(rem_s, 1),

@@ -72,32 +72,11 @@ def localise(
             epoch, dam, transform, out, params, labels=labels, surface=surface, tables=tables, weights=model,
             dask=dask,
         )  # fmt: skip
-    if "detect" in res:
-        d = res["detect"]
-        typer.echo(
-            f"detector {d['model']}: {d['detections']} people in {d['images']} images, "
-            f"{d['seconds_per_image']:.2f} s an image"
-        )
-        for name, reason in d["skipped"].items():
-            typer.echo(f"not searched: {name}: {reason}", err=True)
-    for u in res["unlocated"]:
-        typer.echo(f"not located: {u['image']} {u['item']}: {u['reason']}", err=True)
-    for name, reason in res["put_aside"].items():
-        typer.echo(f"skipped: {name}: {reason}", err=True)
-    if res["no_laser_range"]:
-        typer.echo(
-            f"no laser range (LRFTargetDistance) in {len(res['no_laser_range'])} images: "
-            "only their detections are located (see localise.json)",
-            err=True,
-        )
-    methods = ", ".join(f"{n} {m}" for m, n in sorted(res["by_method"].items()))
-    typer.echo(f"{res['targets']} targets ({methods or 'none'}) from {res['images_used']} images → {out}")
-    if "fence" in res:
-        f = res["fence"]
-        typer.echo(
-            f"fence: {f['alerts']} alerts, {f['dwell_records']} dwell records, "
-            f"{f['hotspot_cells']} hotspot cells"
-        )
+    for line in res.warnings():
+        typer.echo(line, err=True)
+    for line in res.summary_lines():
+        typer.echo(line)
+    typer.echo(f"outputs → {out}")
     typer.echo(f"full log → {log}")
 
 
@@ -140,11 +119,7 @@ def fence(
         flight = select_flight(every, epoch, source=f"{tables} (dam {cfg.name})")
     out.mkdir(parents=True, exist_ok=True)
     fenced = watch(flight, every, cfg.fence_zones, params.fence, confidence=params.localise.confidence)
-    counts = save_fence(LocaliseOutputs(out), fenced)
-    typer.echo(
-        f"{counts['alerts']} alerts, {counts['dwell_records']} dwell records, "
-        f"{counts['hotspot_cells']} hotspot cells → {out}"
-    )
+    typer.echo(f"{save_fence(LocaliseOutputs(out), fenced).line()} → {out}")
 
 
 @app.command("remeasure")

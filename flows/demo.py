@@ -23,6 +23,7 @@ import pandas as pd
 from damwatch.atomic import write_json_atomic
 from damwatch.damconfig import load_dam_config
 from damwatch.dataset import DemoOutputs, EpochRun, InspectionOutputs
+from damwatch.localise.outputs import load_summary as load_localise_summary
 from damwatch.params import Params, SynthParams
 from damwatch.plots import error_by_height
 from damwatch.synth.remeasure import remeasurement_report
@@ -142,7 +143,7 @@ def _accuracy_table(fits: dict[str, dict[str, Any]], n: int) -> list[str]:
 
 def _stage_lines(out: DemoOutputs, run: EpochRun, inspection: dict[str, Any], params: Params) -> list[str]:
     """People and the fence, seepage, the cloud against the scan; the remeasurement."""
-    loc = json.loads(run.localise.summary.read_text())
+    loc = load_localise_summary(run.localise)
     stages = inspection["stages"]
     transform = run.sfm.transform
     fitted, _, _ = read_transform(transform)
@@ -154,16 +155,16 @@ def _stage_lines(out: DemoOutputs, run: EpochRun, inspection: dict[str, Any], pa
         lever_arm_m=params.ingest.lever_arm_m,
         localise=params.localise,
     )
-    methods = ", ".join(f"{n} {m}" for m, n in sorted(loc["by_method"].items()))
-    fence = loc.get("fence", {})
-    by_rule = ", ".join(f"{k} {v}" for k, v in sorted(fence.get("alerts_by_rule", {}).items())) or "none"
+    fence = loc.fence
+    by_rule = ", ".join(f"{k} {v}" for k, v in sorted(fence.alerts_by_rule.items())) if fence else ""
     people = rem.get("pedestrians", {})
     thermal, compare = stages["thermal"], stages["compare"]
     by_status = ", ".join(f"{n} {k}" for k, n in sorted(thermal.get("by_status", {}).items())) or "none"
     lines = [
         *_detection_lines(out, run, stages["detect"], params.detect.predict.max_gsd_m),
-        f"localisation: {loc['targets']} targets ({methods}) from {loc['images_used']} images",
-        f"fence: {fence.get('alerts', 0)} alerts ({by_rule}), {fence.get('dwell_records', 0)} dwell records",
+        f"localisation: {loc.targets} targets ({loc.methods()}) from {loc.images_used} images",
+        f"fence: {fence.alerts if fence else 0} alerts ({by_rule or 'none'}), "
+        f"{fence.dwell_records if fence else 0} dwell records",
         f"seepage: {thermal.get('anomalies', 0)} cold areas ({by_status})"
         if thermal["status"] == "done"
         else f"seepage: {_not_done(thermal)}",

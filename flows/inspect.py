@@ -20,7 +20,7 @@ import shutil
 import time
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 from prefect import flow
 
@@ -31,6 +31,7 @@ from damwatch.dataset import DamData, InspectionOutputs
 from damwatch.detect.data import IMAGE_SUFFIXES
 from damwatch.detect.weights import resolve_weights
 from damwatch.errors import ConfigError, DamwatchError
+from damwatch.localise.summary import LocaliseSummary
 from damwatch.params import Params, load_params
 from damwatch.report import write_report
 from flows.compare import compare_flow
@@ -64,7 +65,11 @@ def pending_epochs(dam_config: Path, results: Path) -> list[str]:
     return [e for e in dam_flights(cfg).epoch_ids() if e not in done]
 
 
-def _stage(stages: dict[str, Any], name: str, run: Callable[[], dict[str, Any]]) -> dict[str, Any] | None:
+R = TypeVar("R")
+"""A later stage's result."""
+
+
+def _stage(stages: dict[str, Any], name: str, run: Callable[[], R]) -> R | None:
     """Run one later stage; a damwatch error is its recorded failure, not the inspection's."""
     t0 = time.perf_counter()
     try:
@@ -375,13 +380,12 @@ def _status(summary: dict[str, Any], t0: float) -> None:
     summary["seconds"] = round(time.perf_counter() - t0, 1)
 
 
-def _localise_figures(located: dict[str, Any]) -> dict[str, Any]:
+def _localise_figures(located: LocaliseSummary) -> dict[str, Any]:
     """The localise flow's counts worth a line in the summary."""
-    fence = located.get("fence", {})
     return {
-        "targets": located.get("targets"),
-        "alerts": fence.get("alerts"),
-        "by_method": located.get("by_method"),
+        "targets": located.targets,
+        "alerts": located.fence.alerts if located.fence is not None else None,
+        "by_method": dict(located.by_method),
     }
 
 

@@ -21,17 +21,17 @@ from __future__ import annotations
 
 import time
 from pathlib import Path
-from typing import Any
 
+import pandas as pd
 from prefect import flow, unmapped
 
 from damwatch import store
-from damwatch.atomic import write_json_atomic
-from damwatch.damconfig import load_dam_config
+from damwatch.damconfig import DamConfig, load_dam_config
 from damwatch.dataset import EpochData, LocaliseOutputs
-from damwatch.fence.outputs import save_fence
+from damwatch.fence.outputs import FenceCounts, save_fence
 from damwatch.ingest.dji import list_dji_images
-from damwatch.localise.outputs import save_targets
+from damwatch.localise.outputs import save_summary, save_targets
+from damwatch.localise.summary import DetectorRun, LocaliseSummary
 from damwatch.localise.targets import ImageTargets, targets_table
 from damwatch.params import IngestParams, LocaliseParams, Params
 from damwatch.transform.io import read_transform
@@ -69,6 +69,27 @@ def _label_file(labels: Path | None, image: Path) -> Path | None:
     return label if label.is_file() else None
 
 
+def _fence(
+    targets: pd.DataFrame,
+    cfg: DamConfig,
+    p: Params,
+    outputs: LocaliseOutputs,
+    tables: Path,
+    epoch: str,
+    crs: str,
+    producer: str,
+) -> FenceCounts | None:
+    """This flight's alerts, and the dwell records and hotspots over every flight of the dam
+    in ``tables`` (saved; the table rows stamped with ``crs`` and ``producer``); ``None``: no zones."""
+    if not cfg.fence_zones:
+        return None
+    every = store.read(tables, "targets", dam=cfg.name, newest_only=True)
+    fenced = fence_task(targets, every, list(cfg.fence_zones), p.fence, p.localise.confidence)
+    for name in ("alerts", "dwell"):
+        save_table_task(fenced[name], tables, name, dam=cfg.name, epoch=epoch, crs=crs, producer=producer)
+    return save_fence(outputs, fenced)
+
+
 @flow(name="localise", persist_result=False)
 def localise_flow(
     epoch: Path,
@@ -82,7 +103,7 @@ def localise_flow(
     detector: bool = True,
     weights: Path | None = None,
     dask: str | None = None,
-) -> dict[str, Any]:
+) -> LocaliseSummary:
     """Locate one flight's targets and run the fence over the dam's flights.
 
     Parameters
@@ -149,37 +170,26 @@ def localise_flow(
     producer = targets_producer(transform_doc, p.localise, labels)
     save_table_task(targets, tables, "targets", dam=cfg.name, epoch=epoch_id, crs=crs, producer=producer)
 
-    summary: dict[str, Any] = {
-        "damwatch_localise": 1,
-        "epoch": epoch_id,
-        "transform": str(transform_json),
-        "surface": str(surface) if surface is not None else None,
-        "labels": str(labels) if labels is not None else None,
-        "detections_from": "detector"
-        if detected is not None
-        else ("labels" if labels is not None else "none"),
-        "images": len(files),
-        "images_used": located.images_used,
-        "targets": len(targets),
-        "by_method": {str(k): int(v) for k, v in targets["method"].value_counts().items()},
-        "unlocated": [vars(u) for u in located.unlocated],
-        "no_laser_range": located.no_range,
-        "put_aside": put_aside,
-        "cached": found.cached,  # images whose result came from the task cache
-        "task_runner": dask or "threads",
-    } | p.provenance()
-    if detected is not None:
-        summary["detect"] = {
-            k: detected[k] for k in ("model", "images", "detections", "skipped", "seconds_per_image")
-        }
-    if cfg.fence_zones:
-        every = store.read(tables, "targets", dam=cfg.name, newest_only=True)
-        fenced = fence_task(targets, every, list(cfg.fence_zones), p.fence, p.localise.confidence)
-        summary["fence"] = save_fence(outputs, fenced)
-        for name in ("alerts", "dwell"):
-            save_table_task(
-                fenced[name], tables, name, dam=cfg.name, epoch=epoch_id, crs=crs, producer=producer
-            )
-    summary["seconds"] = round(time.perf_counter() - t0, 2)
-    write_json_atomic(summary, outputs.summary)
-    return summary | {"out": out}
+    fence = _fence(targets, cfg, p, outputs, tables, epoch_id, crs, producer)
+    summary = LocaliseSummary(
+        epoch=epoch_id,
+        transform=str(transform_json),
+        surface=str(surface) if surface is not None else None,
+        labels=str(labels) if labels is not None else None,
+        detections_from="detector" if detected is not None else ("labels" if labels is not None else "none"),
+        images=len(files),
+        images_used=located.images_used,
+        targets=len(targets),
+        by_method={str(k): int(v) for k, v in targets["method"].value_counts().items()},
+        unlocated=tuple(located.unlocated),
+        no_laser_range=tuple(located.no_range),
+        put_aside=put_aside,
+        cached=found.cached,
+        task_runner=dask or "threads",
+        provenance=p.provenance(),
+        detect=DetectorRun.from_json(detected) if detected is not None else None,
+        fence=fence,
+        seconds=round(time.perf_counter() - t0, 2),
+    )
+    save_summary(outputs, summary)
+    return summary

@@ -579,7 +579,7 @@ def test_the_fence_files_and_their_counts(tmp_path: Any) -> None:
     """save_fence writes alerts, dwell records and hotspots as CSV and GeoJSON in the dam
     frame and counts alerts by rule and status; an empty flight writes empty files."""
     from damwatch.dataset import LocaliseOutputs
-    from damwatch.fence.outputs import save_fence
+    from damwatch.fence.outputs import FenceCounts, save_fence
     from damwatch.fence.watch import watch
     from damwatch.params import FenceParams
 
@@ -590,18 +590,19 @@ def test_the_fence_files_and_their_counts(tmp_path: Any) -> None:
     targets = make_targets([{"X": 0.0, "Y": -10.0}, {"X": 5.0, "Y": -12.0}, {"X": 0.0, "Y": 10.0}])
     out = LocaliseOutputs(tmp_path)
     counts = save_fence(out, watch(targets, targets, zones, FenceParams(), confidence=0.95))
-    assert counts["alerts"] == 3 and counts["alerts_by_rule"] == {"alarm/inside": 2, "warn/inside": 1}
+    assert counts.alerts == 3 and counts.alerts_by_rule == {"alarm/inside": 2, "warn/inside": 1}
     assert len(pd.read_csv(out.table("alerts", ".csv"))) == 3
     doc = json.loads(out.table("alerts", ".geojson").read_text())
     assert (
         doc["crs_note"] == CRS_NOTE and [f["properties"]["rule"] for f in doc["features"]].count("alarm") == 2
     )
-    assert counts["hotspot_cells"] == len(json.loads(out.hotspots.read_text())["features"]) > 0
+    assert counts.hotspot_cells == len(json.loads(out.hotspots.read_text())["features"]) > 0
     empty = save_fence(
         LocaliseOutputs(tmp_path / "none"),
         watch(targets.iloc[:0], targets.iloc[:0], zones, FenceParams(), confidence=0.95),
     )
-    assert empty == {"alerts": 0, "alerts_by_rule": {}, "dwell_records": 0, "hotspot_cells": 0}
+    assert empty == FenceCounts(alerts=0, alerts_by_rule={}, dwell_records=0, hotspot_cells=0)
+    assert empty.line() == "0 alerts, 0 dwell records, 0 hotspot cells"
 
 
 def test_the_targets_files(tmp_path: Any) -> None:

@@ -16,9 +16,11 @@ from prefect.settings import PREFECT_TASKS_REFRESH_CACHE, temporary_settings
 
 from damwatch import store
 from damwatch.damconfig import load_dam_config
-from damwatch.dataset import EpochData
+from damwatch.dataset import EpochData, LocaliseOutputs
 from damwatch.fence.zones import Fence
 from damwatch.ingest.dji import ImageMetadata
+from damwatch.localise.outputs import load_summary
+from damwatch.localise.summary import LocaliseSummary
 from damwatch.localise.targets import ImageTargets
 from damwatch.params import Params
 from damwatch.synth.dji_metadata import write_dji_jpeg
@@ -78,7 +80,9 @@ def test_fence_on_two_flights_of_the_twin(twin: Path, tmp_path: Path) -> None:
         )
         for e in EPOCHS
     ]
-    assert all(r["by_method"]["footpoint"] > 20 and r["by_method"]["laser"] >= 1 for r in runs)
+    assert all(r.by_method["footpoint"] > 20 and r.by_method["laser"] >= 1 for r in runs)
+    assert all(LocaliseSummary.from_json(r.to_json()) == r for r in runs)  # localise.json keeps it
+    assert load_summary(LocaliseOutputs(tmp_path / EPOCHS[0])) == runs[0]
 
     cfg = load_dam_config(twin / "dam.yaml")
     fence = Fence.from_zones(cfg.fence_zones)
@@ -113,14 +117,15 @@ def test_fence_on_two_flights_of_the_twin(twin: Path, tmp_path: Path) -> None:
     # the tables hold both flights; the GeoJSON is in the local frame
     stored = store.read(tables, "targets", dam=cfg.name)
     assert sorted(stored["epoch"].unique()) == list(EPOCHS)
-    assert len(store.read(tables, "alerts", dam=cfg.name)) == sum(r["fence"]["alerts"] for r in runs)
+    assert len(store.read(tables, "alerts", dam=cfg.name)) == sum(r.fence.alerts for r in runs if r.fence)
     doc = json.loads((tmp_path / EPOCHS[1] / "alerts.geojson").read_text())
-    assert doc["crs_note"] == "local dam frame, metres" and len(doc["features"]) == runs[1]["fence"]["alerts"]
+    assert runs[1].fence is not None and doc["crs_note"] == "local dam frame, metres"
+    assert len(doc["features"]) == runs[1].fence.alerts
     again = localise_flow(
         twin / "epochs" / EPOCHS[0], twin / "dam.yaml", truth_t, tmp_path / "again", Params(), tables=tables,
         labels=EpochData(twin / "epochs" / EPOCHS[0]).labels,
     )  # fmt: skip
-    assert again["cached"] == again["images"] > 0 and again["targets"] == runs[0]["targets"]
+    assert again.cached == again.images > 0 and again.targets == runs[0].targets
     assert pd.read_csv(tmp_path / "again" / "targets.csv").equals(
         pd.read_csv(tmp_path / EPOCHS[0] / "targets.csv")
     )
@@ -131,7 +136,7 @@ def test_fence_on_two_flights_of_the_twin(twin: Path, tmp_path: Path) -> None:
             tables=tmp_path / "dask-tables", labels=EpochData(twin / "epochs" / EPOCHS[0]).labels,
             dask="local",
         )  # fmt: skip
-    assert (on_dask["task_runner"], on_dask["cached"], on_dask["images"]) == ("local", 0, again["images"])
+    assert (on_dask.task_runner, on_dask.cached, on_dask.images) == ("local", 0, again.images)
     for name in ("targets.csv", "alerts.csv"):
         assert (tmp_path / "dask" / name).read_bytes() == (tmp_path / EPOCHS[0] / name).read_bytes(), name
 
@@ -159,8 +164,8 @@ def test_fence_on_two_flights_of_the_twin(twin: Path, tmp_path: Path) -> None:
             "fence", "--dam", str(twin / "dam.yaml"), *source, "--out", str(tmp_path / "f"), cwd=tmp_path
         )
         assert r.returncode == 0, r.stderr
-        assert r.stdout.startswith(f"{runs[1]['fence']['alerts']} alerts, ")
-        assert len(pd.read_csv(tmp_path / "f" / "alerts.csv")) == runs[1]["fence"]["alerts"]
+        assert r.stdout.startswith(f"{runs[1].fence.alerts} alerts, ")
+        assert len(pd.read_csv(tmp_path / "f" / "alerts.csv")) == runs[1].fence.alerts
 
 
 def test_an_image_without_gimbal_tags_is_listed(twin: Path, tmp_path: Path) -> None:

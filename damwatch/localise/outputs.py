@@ -1,15 +1,21 @@
-"""A localise run's targets on disk (:class:`damwatch.dataset.LocaliseOutputs`):
-``targets.csv`` (one row per laser shot and located detection) and ``targets.geojson``
-(the same points in the dam's local frame, with their error ellipses)."""
+"""A localise run on disk (:class:`damwatch.dataset.LocaliseOutputs`): ``targets.csv``
+(one row per laser shot and located detection), ``targets.geojson`` (the same points in
+the dam's local frame, with their error ellipses) and ``localise.json`` (the run's
+:class:`~damwatch.localise.summary.LocaliseSummary`)."""
 
 from __future__ import annotations
 
+import json
+
 import pandas as pd
 
+from damwatch.atomic import write_json_atomic
 from damwatch.dataset import LocaliseOutputs
+from damwatch.errors import InputFileError
 from damwatch.fence.geojson import points_geojson, write_geojson
+from damwatch.localise.summary import LocaliseSummary
 
-__all__ = ["TARGET_PROPERTIES", "save_targets"]
+__all__ = ["TARGET_PROPERTIES", "load_summary", "save_summary", "save_targets"]
 
 TARGET_PROPERTIES = (
     "epoch",
@@ -32,3 +38,26 @@ def save_targets(out: LocaliseOutputs, targets: pd.DataFrame) -> None:
     out.path.mkdir(parents=True, exist_ok=True)
     targets.to_csv(out.table("targets", ".csv"), index=False)
     write_geojson(points_geojson(targets, properties=TARGET_PROPERTIES), out.table("targets", ".geojson"))
+
+
+def save_summary(out: LocaliseOutputs, summary: LocaliseSummary) -> None:
+    """Write ``localise.json`` under ``out`` (atomically)."""
+    write_json_atomic(summary.to_json(), out.summary)
+
+
+def load_summary(out: LocaliseOutputs) -> LocaliseSummary:
+    """Read ``localise.json`` from ``out``.
+
+    Raises
+    ------
+    InputFileError
+        The file is missing, not JSON, or not a localise summary.
+    """
+    path = out.summary
+    try:
+        doc = json.loads(path.read_text(encoding="utf-8"))
+        return LocaliseSummary.from_json(doc)
+    except FileNotFoundError:
+        raise InputFileError(path, "no localise summary here: run `damwatch localise` first") from None
+    except (OSError, ValueError, KeyError, TypeError) as exc:
+        raise InputFileError(path, f"not a localise summary ({exc}): run `damwatch localise` again") from None

@@ -1,0 +1,77 @@
+"""The localise stage's result: what ``localise.json`` holds, read back the same, and the
+lines a person reads of it."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from damwatch.dataset import LocaliseOutputs
+from damwatch.errors import InputFileError
+from damwatch.fence.outputs import FenceCounts
+from damwatch.localise.outputs import load_summary, save_summary
+from damwatch.localise.summary import DetectorRun, LocaliseSummary
+from damwatch.localise.targets import Unlocated
+
+RUN = LocaliseSummary(
+    epoch="2024-05-06",
+    transform="sfm/transform.json",
+    surface=None,
+    labels="detect/labels",
+    detections_from="detector",
+    images=26,
+    images_used=25,
+    targets=21,
+    by_method={"laser": 11, "footpoint": 10},
+    unlocated=(Unlocated("DJI_0999_W.JPG", "image", "no GimbalYawDegree"),),
+    no_laser_range=("DJI_0001_W.JPG",),
+    put_aside={"notes.txt": "not an image"},
+    cached=3,
+    provenance={"params_file": "params.yaml", "params": {"detect": {"epochs": 32}}},
+    detect=DetectorRun("detector.safetensors", 25, 12, {"DJI_0002_W.JPG": "too coarse"}, 0.3141),
+    fence=FenceCounts(8, {"alarm/inside": 3, "warn/inside": 5}, 2, 40),
+    seconds=7.4,
+)
+
+
+def test_the_summary_round_trips_through_its_file(tmp_path: Path) -> None:
+    out = LocaliseOutputs(tmp_path)
+    save_summary(out, RUN)
+    doc = json.loads(out.summary.read_text())
+    assert doc["damwatch_localise"] == 1 and doc["params_file"] == "params.yaml"  # provenance at the top
+    assert doc["unlocated"] == [{"image": "DJI_0999_W.JPG", "item": "image", "reason": "no GimbalYawDegree"}]
+    assert load_summary(out) == RUN
+    bare = LocaliseSummary("e", "t.json", None, None, "none", 2, 2, 1, {"laser": 1})
+    assert "detect" not in bare.to_json() and "fence" not in bare.to_json()
+    assert LocaliseSummary.from_json(bare.to_json()) == bare
+
+
+def test_the_lines_a_person_reads() -> None:
+    assert RUN.summary_lines() == [
+        "detector detector.safetensors: 12 people in 25 images, 0.31 s an image",
+        "21 targets (10 footpoint, 11 laser) from 25 images",
+        "fence: 8 alerts, 2 dwell records, 40 hotspot cells",
+    ]
+    assert RUN.warnings() == [
+        "not searched: DJI_0002_W.JPG: too coarse",
+        "not located: DJI_0999_W.JPG image: no GimbalYawDegree",
+        "skipped: notes.txt: not an image",
+        "no laser range (LRFTargetDistance) in 1 images: only their detections are located "
+        "(see localise.json)",
+    ]
+    none = LocaliseSummary("e", "t.json", None, None, "none", 0, 0, 0, {})
+    assert none.summary_lines() == ["0 targets (none) from 0 images"] and none.warnings() == []
+
+
+def test_a_missing_or_foreign_summary_is_named(tmp_path: Path) -> None:
+    out = LocaliseOutputs(tmp_path)
+    with pytest.raises(InputFileError, match=r"localise\.json: no localise summary here: run `damwatch"):
+        load_summary(out)
+    out.summary.write_text('{"damwatch_thermal": 1}')
+    with pytest.raises(InputFileError, match="not a localise summary"):
+        load_summary(out)
+    out.summary.write_text("{not json")
+    with pytest.raises(InputFileError, match="not a localise summary"):
+        load_summary(out)
