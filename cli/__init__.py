@@ -38,8 +38,9 @@ class _NoTracebackForUserErrors(logging.Filter):
 
 
 def _quiet_user_errors() -> None:
-    import prefect  # noqa: F401  (its logging is configured on import; the filters go on top)
-
+    # Before Prefect is imported (a command that runs no flow never imports it): its logging
+    # set-up on import (dictConfig, existing loggers kept) leaves a logger's filters and the
+    # levels of loggers it does not configure as they are.
     for name in ("prefect.task_runs", "prefect.flow_runs"):
         logging.getLogger(name).addFilter(_NoTracebackForUserErrors())
     # Prefect's background workers (named by their class) warn "Still processing items"
