@@ -39,6 +39,18 @@ def prefect_server() -> Iterator[None]:
             del os.environ["PREFECT_API_URL"]
 
 
+@pytest.fixture
+def one_torch_thread() -> Iterator[None]:
+    """torch on one thread for the test (the machine's two cores are the test workers'; torch's
+    own threads would only contend there), then as it was."""
+    import torch
+
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(before)
+
+
 @pytest.fixture(scope="session")
 def projection():  # type: ignore[no-untyped-def]
     """CGCS2000 3-degree zone CM 105°E, the default dam's zone."""

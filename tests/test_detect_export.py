@@ -46,12 +46,7 @@ BOX_ATOL = 1e-3  # pixels; measured ≤ 3.1e-4 px (dam) on coordinates up to ~60
 SCORE_ATOL = 2e-5  # measured ≤ 2.9e-6
 
 
-@pytest.fixture(autouse=True)
-def _one_thread() -> Any:
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 def _randomise(model: DetectionModel, seed: int) -> DetectionModel:

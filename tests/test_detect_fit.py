@@ -5,7 +5,6 @@ weights however it was reached (in one go, killed and resumed, or by hand)."""
 from __future__ import annotations
 
 import shutil
-from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
@@ -22,12 +21,7 @@ SHORT = DetectParams(imgsz=64, epochs=1, batch=4, warmup_epochs=0.0, augment=Fal
 LONG = SHORT.model_copy(update={"epochs": 2, "extended_from_epochs": 1})
 
 
-@pytest.fixture(autouse=True)
-def _one_thread() -> Iterator[None]:
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(before)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 @pytest.fixture(scope="module")

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import math
-from collections.abc import Iterator
 
 import pytest
 import torch
@@ -15,13 +14,7 @@ from damwatch.detect.layers import make_anchors
 from damwatch.detect.loss import DetectionLoss, WiseIoU, dfl_loss, targets_per_image
 from damwatch.detect.model import DetectionModel
 
-
-@pytest.fixture(autouse=True)
-def _one_thread() -> Iterator[None]:
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(before)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 def _t(*rows: tuple[float, ...]) -> torch.Tensor:

@@ -3,8 +3,6 @@ YOLOv8 files reproduce Ultralytics' published sizes."""
 
 from __future__ import annotations
 
-from collections.abc import Iterator
-
 import pytest
 import torch
 from torch import nn
@@ -14,14 +12,7 @@ from damwatch.detect.model import VARIANTS, DetectionModel, build_model
 from damwatch.detect.profile import count_macs, count_parameters, model_summary
 from damwatch.errors import ConfigError
 
-
-@pytest.fixture(autouse=True)
-def _one_thread() -> Iterator[None]:
-    # the test machine's two cores are shared; torch's own threads only contend there
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(before)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 @pytest.mark.parametrize("variant", sorted(VARIANTS))

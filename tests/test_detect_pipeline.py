@@ -5,7 +5,6 @@ user runs it (predict and evaluate; train and kfold are flows, in test_flow_dete
 from __future__ import annotations
 
 import json
-from collections.abc import Iterator
 from pathlib import Path
 
 import cv2
@@ -29,12 +28,7 @@ from tests.test_cli import damwatch
 SIZE = 64
 
 
-@pytest.fixture(autouse=True)
-def _one_thread() -> Iterator[None]:
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(before)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 def _write_yolo(

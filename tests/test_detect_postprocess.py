@@ -5,7 +5,6 @@ own share of the frame)."""
 from __future__ import annotations
 
 import itertools
-from collections.abc import Iterator
 
 import numpy as np
 import pytest
@@ -21,13 +20,7 @@ from damwatch.detect.nms import batched_nms, nms, non_max_suppression
 from damwatch.detect.predict import ModelPredictor
 from damwatch.detect.sliced import merge_detections, sliced_predict, tile_origins, tile_owners, tiles
 
-
-@pytest.fixture(autouse=True)
-def _one_thread() -> Iterator[None]:
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(before)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 def _reference_nms(boxes: np.ndarray, scores: np.ndarray, thr: float, metric: str = "iou") -> list[int]:

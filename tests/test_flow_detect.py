@@ -5,7 +5,6 @@ cached train task (a second run trains nothing)."""
 from __future__ import annotations
 
 import json
-from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
@@ -16,15 +15,7 @@ from damwatch.detect.data import read_folds
 from damwatch.detect.weights import load_model, read_sidecar
 from damwatch.params import DetectParams, Params
 
-pytestmark = [pytest.mark.flow, pytest.mark.usefixtures("prefect_server")]
-
-
-@pytest.fixture(autouse=True)
-def _one_thread() -> Iterator[None]:
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(before)
+pytestmark = [pytest.mark.flow, pytest.mark.usefixtures("prefect_server", "one_torch_thread")]
 
 
 @pytest.fixture(scope="module")
