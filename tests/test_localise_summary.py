@@ -30,7 +30,7 @@ RUN = LocaliseSummary(
     put_aside={"notes.txt": "not an image"},
     cached=3,
     provenance={"params_file": "params.yaml", "params": {"detect": {"epochs": 32}}},
-    detect=DetectorRun("detector.safetensors", 25, 12, {"DJI_0002_W.JPG": "too coarse"}, 0.3141),
+    detect=DetectorRun("db6a04234413cdc5", 25, 12, {"DJI_0002_W.JPG": "too coarse"}, 0.3141),
     fence=FenceCounts(8, {"alarm/inside": 3, "warn/inside": 5}, 2, 40),
     seconds=7.4,
 )
@@ -50,7 +50,7 @@ def test_the_summary_round_trips_through_its_file(tmp_path: Path) -> None:
 
 def test_the_lines_a_person_reads() -> None:
     assert RUN.summary_lines() == [
-        "detector detector.safetensors: 12 people in 25 images, 0.31 s an image",
+        "detector db6a04234413cdc5: 12 people in 25 images, 0.31 s an image",
         "21 targets (10 footpoint, 11 laser) from 25 images",
         "fence: 8 alerts, 2 dwell records, 40 hotspot cells",
     ]

@@ -28,7 +28,7 @@ class DetectorRun:
     Attributes
     ----------
     model
-        The weights' file name.
+        The weights' hash (:func:`damwatch.detect.weights.model_hash`).
     images, detections
         Images searched and people found in them.
     skipped
