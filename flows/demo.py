@@ -23,6 +23,7 @@ import pandas as pd
 from damwatch.atomic import write_json_atomic
 from damwatch.damconfig import load_dam_config
 from damwatch.dataset import DemoOutputs, EpochRun, InspectionOutputs
+from damwatch.fence.outputs import FenceCounts
 from damwatch.localise.outputs import load_summary as load_localise_summary
 from damwatch.params import Params, SynthParams
 from damwatch.plots import error_by_height
@@ -155,16 +156,15 @@ def _stage_lines(out: DemoOutputs, run: EpochRun, inspection: dict[str, Any], pa
         lever_arm_m=params.ingest.lever_arm_m,
         localise=params.localise,
     )
-    fence = loc.fence
-    by_rule = ", ".join(f"{k} {v}" for k, v in sorted(fence.alerts_by_rule.items())) if fence else ""
+    fence = loc.fence or FenceCounts(alerts=0, alerts_by_rule={}, dwell_records=0, hotspot_cells=0)
+    by_rule = ", ".join(f"{k} {v}" for k, v in sorted(fence.alerts_by_rule.items())) or "none"
     people = rem.get("pedestrians", {})
     thermal, compare = stages["thermal"], stages["compare"]
     by_status = ", ".join(f"{n} {k}" for k, n in sorted(thermal.get("by_status", {}).items())) or "none"
     lines = [
         *_detection_lines(out, run, stages["detect"], params.detect.predict.max_gsd_m),
         f"localisation: {loc.targets} targets ({loc.methods()}) from {loc.images_used} images",
-        f"fence: {fence.alerts if fence else 0} alerts ({by_rule or 'none'}), "
-        f"{fence.dwell_records if fence else 0} dwell records",
+        f"fence: {fence.alerts} alerts ({by_rule}), {fence.dwell_records} dwell records",
         f"seepage: {thermal.get('anomalies', 0)} cold areas ({by_status})"
         if thermal["status"] == "done"
         else f"seepage: {_not_done(thermal)}",

@@ -112,21 +112,10 @@ class LocaliseSummary:
     def to_json(self) -> dict[str, Any]:
         """``localise.json``: these fields (``unlocated`` as objects), the provenance's keys
         at the top level, ``detect`` and ``fence`` only where they ran."""
-        doc: dict[str, Any] = {"damwatch_localise": FORMAT}
-        for name in self.__dataclass_fields__:
-            value = getattr(self, name)
-            if name == "provenance":
-                doc |= dict(value)
-            elif name in ("detect", "fence"):
-                if value is not None:
-                    doc[name] = asdict(value)
-            elif name == "unlocated":
-                doc[name] = [asdict(u) for u in value]
-            elif isinstance(value, Mapping):
-                doc[name] = dict(value)
-            else:
-                doc[name] = list(value) if isinstance(value, tuple) else value
-        return doc
+        doc = asdict(self)
+        provenance = doc.pop("provenance")
+        ran = {k: v for k in ("detect", "fence") if (v := doc.pop(k)) is not None}
+        return {"damwatch_localise": FORMAT, **doc, **provenance, **ran}
 
     @classmethod
     def from_json(cls, doc: Mapping[str, Any]) -> LocaliseSummary:
