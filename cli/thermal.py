@@ -48,23 +48,16 @@ def thermal_detect(
         res = thermal_detect_flow(
             epoch, dam, transform, out, params, surface=surface, tables=tables, dask=dask
         )
-    sdk = res["dji_sdk"]
-    if sdk["sha256"] is not None:
-        typer.echo(
-            f"DJI Thermal SDK: {sdk['library']} (sha256 {sdk['sha256'][:16]}…, named by {sdk['named_by']})"
-        )
-    for name, reason in {**res["unreadable"], **res["unposed"]}.items():
-        typer.echo(f"skipped: {name}: {reason}", err=True)
-    by = ", ".join(f"{n} {s}" for s, n in sorted(res["by_status"].items()))
-    typer.echo(
-        f"{res['anomalies']} anomalies ({by or 'none'}) from {res['images_used']} thermal images, "
-        f"{res['seconds_per_image'] or 0:.2f} s an image → {out}"
-    )
+    for line in res.warnings():
+        typer.echo(line, err=True)
+    *notes, headline = res.summary_lines()
+    for line in notes:
+        typer.echo(line)
+    typer.echo(f"{headline} → {out}")
     typer.echo(f"full log → {log}")
-    if res["status"] == "partial":
-        n, bad = res["images"], len(res["unreadable"])
+    if res.status == "partial":
         raise DamwatchError(
-            f"partial: {bad} of {n} thermal images could not be read (see above); "
+            f"partial: {len(res.unreadable)} of {res.images} thermal images could not be read (see above); "
             "the anomalies cover the others only"
         )
 

@@ -236,14 +236,14 @@ def inspect_flow(
                 tables=dam.tables, dask=dask,
             ),
         )  # fmt: skip
-        if seepage is not None and not seepage["images_used"]:  # a stage that read nothing failed
-            n = len(seepage["unreadable"]) + len(seepage["unposed"])
+        if seepage is not None and not seepage.images_used:  # a stage that read nothing failed
+            n = len(seepage.unreadable) + len(seepage.unposed)
             stages["thermal"] = {
                 "status": "failed",
                 "error": f"no thermal image could be used ({n} unreadable or unposed: {run.thermal.summary})",
             }
         elif seepage is not None:
-            stages["thermal"] |= {k: seepage[k] for k in ("anomalies", "by_status") if k in seepage}
+            stages["thermal"] |= {"anomalies": seepage.anomalies, "by_status": dict(seepage.by_status)}
     else:
         stages["thermal"] = {"status": "skipped", "note": f"no thermal images ({flight.thermal})"}
     scan = flight.scan_if_any()

@@ -21,42 +21,28 @@ import time
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 from prefect import flow, unmapped
-from shapely.geometry import shape
 
 from damwatch import store
+from damwatch.atomic import write_json_atomic
 from damwatch.damconfig import DamConfig, load_dam_config
 from damwatch.dataset import EpochData, ThermalOutputs, TrendOutputs
 from damwatch.errors import ConfigError
-from damwatch.fence.geojson import write_geojson
+from damwatch.fence.geojson import plain_json
 from damwatch.ingest.dji import list_dji_images
 from damwatch.params import IngestParams, LocaliseParams, Params, ThermalParams
-from damwatch.thermal.fuse import (
-    ANOMALY_COLUMNS,
-    ImageSeepage,
-    anomalies_frame,
-    anomalies_geojson,
-    fuse_flight,
-    regions_frame,
-)
-from damwatch.thermal.place import PlacedRegion, Zones
+from damwatch.thermal.fuse import ImageSeepage, fuse_flight
+from damwatch.thermal.outputs import save_anomalies, save_summary
+from damwatch.thermal.place import Zones
 from damwatch.thermal.read import dji_sdk_in_use, list_thermal_images
+from damwatch.thermal.summary import ThermalSummary
 from damwatch.transform.io import read_transform
 from flows.runners import Gathered, gather, task_runner
 from tasks.localise import save_table_task
 from tasks.surface import surface_model
-from tasks.thermal import thermal_image_task, thermal_producer, write_json
+from tasks.thermal import thermal_image_task, thermal_producer
 
-__all__ = ["CSV_COLUMNS", "seepage_trend", "thermal_detect_flow"]
-
-CSV_COLUMNS = tuple(c for c in ANOMALY_COLUMNS if c != "outline_wkt")
-"""Columns of ``anomalies.csv``: the anomaly table's but the outline (in the GeoJSON instead)."""
-
-
-def _status(images: int, unreadable: int) -> str:
-    """``complete``, or ``partial`` where fewer than half of the flight's images could be read."""
-    return "partial" if images and images - unreadable < images / 2 else "complete"
+__all__ = ["seepage_trend", "thermal_detect_flow"]
 
 
 @flow(name="thermal-images", persist_result=False)
@@ -86,7 +72,7 @@ def thermal_detect_flow(
     surface: Path | None = None,
     tables: Path | None = None,
     dask: str | None = None,
-) -> dict[str, Any]:
+) -> ThermalSummary:
     """Find one flight's potential seepage and place it on the dam.
 
     Parameters
@@ -118,19 +104,8 @@ def thermal_detect_flow(
     p = params or Params()
     cfg = load_dam_config(dam_config)
     flight = EpochData(epoch)
-    if not flight.thermal.is_dir():
-        raise ConfigError(
-            f"{epoch}: no thermal/ folder; put the flight's radiometric images in {flight.thermal}"
-        )
-    surface = surface if surface is not None else flight.scan_if_any()
-    if surface is None:
-        raise ConfigError(
-            f"{epoch}: no surface model to place the cold areas on; give --surface (a laser scan, "
-            f"the SfM cloud or a mesh) or put a scan at {flight.scan_ply}"
-        )
+    surface = _surface_of(flight, surface)
     outputs = ThermalOutputs(out)
-    tables = tables or outputs.tables
-    out.mkdir(parents=True, exist_ok=True)
     _, _, transform_doc = read_transform(transform_json)  # a bad transform or surface fails here, once
     surface_model(
         surface, cell_m=p.localise.surface_cell_m, fill_distance_m=p.localise.surface_fill_distance_m
@@ -141,47 +116,40 @@ def thermal_detect_flow(
     run_images = _thermal_images.with_options(task_runner=task_runner(dask))
     sdk = dji_sdk_in_use(p.thermal)
     found = run_images(thermal, pairs, transform_json, surface, cfg, p.ingest, p.localise, p.thermal, sdk)
-    seen = [
-        ImageSeepage(
-            [PlacedRegion.from_record(r) for r in doc["regions"]],
-            doc["figures"],
-            None if doc.get("coverage") is None else shape(doc["coverage"]),
-        )
-        for doc in found.results
-        if "figures" in doc
-    ]
+    seen = [ImageSeepage.from_record(doc) for doc in found.results if "figures" in doc]
     fused = fuse_flight(seen, p.thermal, Zones.from_config(cfg))
-    anomalies, regions = anomalies_frame(fused.anomalies), regions_frame(fused.regions)
-    anomalies[list(CSV_COLUMNS)].to_csv(outputs.anomalies_csv, index=False)
-    regions.to_csv(outputs.regions_csv, index=False)
-    write_geojson(anomalies_geojson(fused.anomalies, epoch=flight.id), outputs.anomalies_geojson)
+    anomalies = save_anomalies(outputs, fused, flight.id)
     producer = thermal_producer(transform_doc, p.thermal, surface)
-    crs = str(transform_doc["crs"]["srs"])
+    crs, tables = str(transform_doc["crs"]["srs"]), tables or outputs.tables
     save_table_task(anomalies, tables, "seepage", dam=cfg.name, epoch=flight.id, crs=crs, producer=producer)
-    seconds = [r["seconds"] for r in fused.per_image]
-    summary: dict[str, Any] = {
-        "damwatch_thermal": 1,
-        "epoch": flight.id,
-        "transform": str(transform_json),
-        "surface": str(surface),
-        "images": len(thermal),
-        "images_used": len(seen),
-        "status": _status(len(thermal), sum("unreadable" in d for d in found.results)),
-        "anomalies": len(anomalies),
-        "by_status": {str(k): int(v) for k, v in anomalies["status"].value_counts().items()},
-        "regions": len(regions),
-        "seconds_per_image": float(np.median(seconds)) if seconds else None,
-        "dji_sdk": sdk,
-        "unreadable": {d["image"]: d["unreadable"] for d in found.results if "unreadable" in d},
-        "unposed": {d["image"]: d["unposed"] for d in found.results if "unposed" in d},
-        "per_image": fused.per_image,
-        "measurement": [d["measurement"] for d in found.results if "measurement" in d],
-        "cached": found.cached,  # images whose result came from the task cache
-        "task_runner": dask or "threads",
-        "seconds": round(time.perf_counter() - t0, 2),
-    } | p.provenance()
-    write_json(summary, outputs.summary)
-    return summary | {"out": out}
+    summary = ThermalSummary.of_flight(
+        found.results, fused, epoch=flight.id, transform=str(transform_json), surface=str(surface),
+        dji_sdk=sdk, cached=found.cached, task_runner=dask or "threads", provenance=p.provenance(),
+        seconds=round(time.perf_counter() - t0, 2),
+    )  # fmt: skip
+    save_summary(outputs, summary)
+    return summary
+
+
+def _surface_of(flight: EpochData, surface: Path | None) -> Path:
+    """The surface model to place the cold areas on: ``surface``, else the flight's scan.
+
+    Raises
+    ------
+    ConfigError
+        The flight has no thermal images, or there is no surface model.
+    """
+    if not flight.thermal.is_dir():
+        raise ConfigError(
+            f"{flight.path}: no thermal/ folder; put the flight's radiometric images in {flight.thermal}"
+        )
+    found = surface if surface is not None else flight.scan_if_any()
+    if found is None:
+        raise ConfigError(
+            f"{flight.path}: no surface model to place the cold areas on; give --surface (a laser scan, "
+            f"the SfM cloud or a mesh) or put a scan at {flight.scan_ply}"
+        )
+    return found
 
 
 @flow(name="seepage-trend", persist_result=False)
@@ -219,5 +187,5 @@ def seepage_trend(dam_config: Path, tables: Path, out: Path, params: Params | No
     figures = plot_trend(trend, cfg, outputs)
     summary = {"damwatch_trend": 1, "dam": cfg.name} | trend.summary | {"figures": [str(f) for f in figures]}
     summary["seconds"] = round(time.perf_counter() - t0, 2)
-    write_json(summary | p.provenance(), outputs.summary)
+    write_json_atomic(plain_json(summary | p.provenance()), outputs.summary)
     return summary | {"out": out}

@@ -10,17 +10,15 @@ fans it out over a flight's images and fuses the regions into anomalies.
 from __future__ import annotations
 
 import hashlib
-import json
 from pathlib import Path
 from typing import Any
 
 from prefect import task
 from shapely.geometry import mapping
 
-from damwatch.atomic import atomic_file
 from damwatch.damconfig import DamConfig
 from damwatch.errors import ImageMetadataError
-from damwatch.fence.geojson import json_safe
+from damwatch.fence.geojson import plain_json
 from damwatch.ingest.dji import ImageRecord, read_dji_metadata
 from damwatch.params import IngestParams, LocaliseParams, ThermalParams
 from damwatch.thermal.camera import ThermalCamera
@@ -33,7 +31,7 @@ from tasks.caching import RESULT_SERIALIZER, content_cache_key, value_hash
 from tasks.retry import RETRY_TRANSIENT
 from tasks.surface import surface_model
 
-__all__ = ["plain_json", "thermal_image_task", "thermal_producer", "write_json"]
+__all__ = ["thermal_image_task", "thermal_producer"]
 
 
 def thermal_producer(transform_doc: dict[str, Any], params: ThermalParams, surface_file: Path) -> str:
@@ -119,18 +117,3 @@ def thermal_image_task(
         "coverage": None if seen.coverage is None else mapping(seen.coverage),
         "measurement": plain_json(image.record()),
     }
-
-
-def plain_json(value: Any) -> Any:
-    """Nested dicts, lists and table values as plain JSON values (NaN as ``None``)."""
-    if isinstance(value, dict):
-        return {str(k): plain_json(x) for k, x in value.items()}
-    if isinstance(value, list | tuple):
-        return [plain_json(x) for x in value]
-    return json_safe(value)
-
-
-def write_json(doc: dict[str, Any], path: Path) -> None:
-    """Write a JSON document atomically (NaN as ``null``)."""
-    with atomic_file(path) as fh:
-        fh.write((json.dumps(plain_json(doc), indent=1) + "\n").encode("utf-8"))

@@ -17,6 +17,7 @@ import pytest
 from damwatch import store
 from damwatch.dataset import DamData, ThermalOutputs, TrendOutputs
 from damwatch.params import Params
+from damwatch.thermal.outputs import load_summary
 
 pytestmark = pytest.mark.usefixtures("prefect_server")  # the flows and the commands use its server
 
@@ -80,9 +81,10 @@ def test_detect_writes_its_files_and_table(twin: Path, detected: dict[str, Any])
         gj = json.loads(out.anomalies_geojson.read_text(encoding="utf-8"))
         assert [f["properties"]["id"] for f in gj["features"]] == list(df["id"])
         assert all(f["geometry"]["type"] in ("Polygon", "MultiPolygon") for f in gj["features"])
-        assert res["images_used"] == len(list(dam.epoch(e).thermal.glob("*_T.tif")))
-        assert res["unreadable"] == {} and res["unposed"] == {}
-        assert res["seconds_per_image"] > 0
+        assert res.images_used == len(list(dam.epoch(e).thermal.glob("*_T.tif")))
+        assert res.unreadable == {} and res.unposed == {}
+        assert res.seconds_per_image is not None and res.seconds_per_image > 0
+        assert load_summary(out) == res
     table = store.read(detected["tables"], "seepage", dam="twin-case1")
     assert sorted(table["epoch"].unique()) == dam.epoch_ids()
 

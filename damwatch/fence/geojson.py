@@ -21,7 +21,7 @@ import pandas as pd
 from damwatch.atomic import atomic_file
 from damwatch.errors import FenceInputError
 
-__all__ = ["CRS_NOTE", "cells_geojson", "json_safe", "points_geojson", "write_geojson"]
+__all__ = ["CRS_NOTE", "cells_geojson", "json_safe", "plain_json", "points_geojson", "write_geojson"]
 
 #: What the coordinates of every document mean.
 CRS_NOTE = "local dam frame, metres"
@@ -52,6 +52,21 @@ def json_safe(value: Any) -> Any:
     if isinstance(value, pd.Timestamp | dt.datetime | dt.date | dt.time):
         return value.isoformat()
     return value.total_seconds() if isinstance(value, dt.timedelta) else str(value)
+
+
+def plain_json(value: Any) -> Any:
+    """Nested dicts, lists and table values as plain JSON values (:func:`json_safe` each leaf).
+
+    Examples
+    --------
+    >>> plain_json({"a": [np.float64("nan"), np.int64(2)], 3: (1.5,)})
+    {'a': [None, 2], '3': [1.5]}
+    """
+    if isinstance(value, dict):
+        return {str(k): plain_json(x) for k, x in value.items()}
+    if isinstance(value, list | tuple):
+        return [plain_json(x) for x in value]
+    return json_safe(value)
 
 
 def _collection(features: list[dict[str, Any]]) -> dict[str, Any]:

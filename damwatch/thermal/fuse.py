@@ -30,7 +30,7 @@ import numpy as np
 import pandas as pd
 from numpy.typing import NDArray
 from shapely import Point, Polygon, STRtree
-from shapely.geometry import mapping
+from shapely.geometry import mapping, shape
 
 from damwatch.camera import Intrinsics, Pose
 from damwatch.localise.surface import Surface
@@ -401,6 +401,17 @@ class ImageSeepage:
     regions: list[PlacedRegion]
     figures: dict[str, Any]
     coverage: Polygon | None = None
+
+    @classmethod
+    def from_record(cls, doc: Mapping[str, Any]) -> ImageSeepage:
+        """From a searched image's task document (``regions`` as records, ``figures``,
+        ``coverage`` as GeoJSON or ``None``: :func:`tasks.thermal.thermal_image_task`'s)."""
+        cover = doc.get("coverage")
+        return cls(
+            [PlacedRegion.from_record(r) for r in doc["regions"]],
+            dict(doc["figures"]),
+            None if cover is None else shape(cover),
+        )
 
 
 def detect_image(view: ThermalView, surface: Surface, params: ThermalParams, zones: Zones) -> ImageSeepage:
