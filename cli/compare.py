@@ -3,11 +3,14 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated
 
 import typer
 
 from cli.common import ParamsOpt, VerboseOpt, app, long_run, read_params
+
+if TYPE_CHECKING:
+    from damwatch.compare.summary import ChangeSummary, CompareSummary
 
 
 @app.command("compare")
@@ -59,6 +62,7 @@ def compare(
         raise _UserError("give --dam dam.yaml (its footprint is the crop), or --no-crop")
     params = read_params(params_file)
     log = CompareOutputs(out).log
+    res: CompareSummary | ChangeSummary
     with long_run(log, verbose):
         if epochs is not None:
             from flows.compare import change_flow
@@ -79,32 +83,11 @@ def compare(
                 epoch=epoch,
                 tables=tables,
             )
-    if epochs is not None:
-        m = res["m3c2"]
-        typer.echo(
-            f"M3C2 {epochs[0]} → {epochs[1]}: {m['n_points']} core points, "
-            f"median {100 * (m['median_m'] or 0):+.1f} cm, "
-            f"{100 * (m['share_significant'] or 0):.1f} % beyond the level of detection"
-        )
-        for a in res["areas"]:
-            typer.echo(
-                f"  change {a['id']}: {a['area_m2']:.0f} m² on the {a['region'].replace('_', ' ')}, "
-                f"mean {100 * a['mean_m']:+.1f} cm (LoD {100 * a['median_lod_m']:.1f} cm)"
-            )
-        if not res["areas"]:
-            typer.echo("  no significant change")
-        for warning in res["warnings"]:
-            typer.echo(f"warning: {warning}")
-    else:
-        for stage, s in res["stages"].items():
-            typer.echo(
-                f"{stage}: {s['n_points']} points, signed median {100 * (s['median_m'] or 0):+.1f} cm, "
-                f"RMS {100 * (s['rms_m'] or 0):.1f} cm, "
-                f"{100 * (s['share_within_0.10_m'] or 0):.0f} % within 10 cm"
-            )
-        for warning in res["warnings"]:
-            typer.echo(f"warning: {warning}")
-    typer.echo(f"compare → {res['summary']}")
+    for line in res.summary_lines():
+        typer.echo(line)
+    for warning in res.warnings():
+        typer.echo(f"warning: {warning}")
+    typer.echo(f"compare → {CompareOutputs(out).summary}")
     typer.echo(f"full log → {log}")
 
 

@@ -18,9 +18,10 @@ from typing import Any
 import numpy as np
 from prefect import flow
 
-from damwatch.atomic import write_json_atomic
 from damwatch.clouds.io import write_cloud
 from damwatch.compare.georef import gnss_cloud
+from damwatch.compare.outputs import save_summary
+from damwatch.compare.summary import ChangeSummary, CompareSummary, ScanComparison
 from damwatch.damconfig import DamConfig, load_dam_config
 from damwatch.dataset import CompareOutputs, EpochData, SfmOutputs
 from damwatch.errors import DamwatchError
@@ -40,17 +41,24 @@ GNSS_NOTE = (
     "Gauss-Krueger/ellipsoidal frame into the dam frame by the fitted transformation (transform.json)"
 )
 GCP_NOTE = "the SfM cloud after the GCP registration into the dam frame (cloud_local.ply)"
+PROJECTION_NOTE = (
+    "the GNSS-only cloud through the projection alone (E, N, ellipsoidal h) is not in "
+    "the dam frame; its centroid's distance from the scan's, which no comparison can bridge"
+)
 
 
-def _areas(cfg: DamConfig | None, crop: bool) -> tuple[list[tuple[float, float]] | None, dict[str, Any]]:
+def _areas(
+    cfg: DamConfig | None, cp: CompareParams
+) -> tuple[list[tuple[float, float]] | None, dict[str, Any]]:
+    """The crop polygon (the footprint grown by ``crop_margin_m``) and the dam's regions."""
     if cfg is None:
         return None, {}
-    footprint = cfg.footprint_polygon() if crop else None
-    if crop and footprint is None:
+    footprint = cfg.footprint_polygon() if cp.crop else None
+    if cp.crop and footprint is None:
         raise DamwatchError(
             "dam.yaml has neither a footprint nor fence zones to crop to; add a footprint or use --no-crop"
         )
-    return footprint, dict(cfg.regions.polygons())
+    return _crop_area(footprint, cp.crop_margin_m), dict(cfg.regions.polygons())
 
 
 def _crop_area(
@@ -76,7 +84,7 @@ def compare_flow(
     crop: bool = True,
     epoch: str | None = None,
     tables: Path | None = None,
-) -> dict[str, Any]:
+) -> CompareSummary:
     """A cloud (or an sfm run's before/after clouds) against a laser scan.
 
     Parameters
@@ -100,11 +108,6 @@ def compare_flow(
         Epoch id of the rows (default: the scan's epoch folder's name).
     tables
         Parquet tables root (``out/tables`` by default).
-
-    Returns
-    -------
-    dict
-        ``compare.json``'s path, the figures and the rows' part files.
     """
     if (cloud is None) == (sfm is None):
         raise DamwatchError(
@@ -114,62 +117,30 @@ def compare_flow(
     p = params or Params()
     cp: CompareParams = p.compare.model_copy(update={"crop": crop})
     cfg = load_dam_config(dam_config) if dam_config is not None else None
-    footprint, regions = _areas(cfg, crop)
-    footprint = _crop_area(footprint, cp.crop_margin_m)
+    footprint, regions = _areas(cfg, cp)
     o = CompareOutputs(out)
     out.mkdir(parents=True, exist_ok=True)
-    epoch_id = epoch or _epoch_of(scan)
-    settings = cp.model_dump(mode="json")
-    doc: dict[str, Any] = {
-        "damwatch_compare": 1,
-        "frame": "local",
-        "scan": str(scan),
-        "settings": settings,
-        "footprint": footprint,
-        "regions": sorted(regions),
-    }
-    runs: dict[str, dict[str, Any]] = {}
     if cloud is not None:
-        runs["cloud"] = cloud_compare_task(cloud, scan, cp, footprint, regions, out, "cloud")
-        doc |= {k: runs["cloud"][k] for k in ("cloud", "c2c", "signed", "m3c2", "icp") if k in runs["cloud"]}
-        doc |= {"preparation": runs["cloud"]["preparation"], "ply": runs["cloud"]["ply"]}
+        runs, projection_only = [_against_scan(cloud, scan, cp, footprint, regions, out, "cloud")], None
     else:
         assert sfm is not None
-        s = SfmOutputs(sfm)
-        for needed in (s.sfm, s.transform, s.cloud):
-            if not needed.exists():
-                raise DamwatchError(
-                    f"{needed}: not there; give the output folder of a finished sfm run (with GCPs)"
-                )
-        g = gnss_cloud(s.sfm, s.transform)
-        write_cloud(g.local_m, g.colours, o.gnss_cloud)
-        runs["before"] = cloud_compare_task(o.gnss_cloud, scan, cp, footprint, regions, out, "before")
-        runs["after"] = cloud_compare_task(s.cloud, scan, cp, footprint, regions, out, "after")
-        runs["before"]["definition"] = GNSS_NOTE
-        runs["after"]["definition"] = GCP_NOTE
-        scan_centre = _centroid(scan, cp)
-        doc["projection_only"] = {
-            "note": "the GNSS-only cloud through the projection alone (E, N, ellipsoidal h) is not in "
-            "the dam frame; its centroid's distance from the scan's, which no comparison can bridge",
-            "centroid_offset_m": float(np.linalg.norm(g.projected_m.mean(axis=0) - scan_centre)),
-        }
-        doc |= {"cloud": str(s.cloud), "before": runs["before"], "after": runs["after"]}
-        doc |= {k: runs["after"][k] for k in ("c2c", "signed", "m3c2", "icp") if k in runs["after"]}
-    doc |= p.provenance() | {"seconds": round(time.perf_counter() - t0, 2)}
-    write_json_atomic(doc, o.summary)
-    producer = compare_producer(doc)
-    dam = cfg.name if cfg is not None else "unnamed"
-    parts = []
-    for stage, run in runs.items():
-        rows = compare_rows(run, stage)
-        parts.append(save_compare_rows_task(rows, tables or o.tables, dam, epoch_id, producer))
-    return {
-        "summary": o.summary,
-        "figures": [f for r in runs.values() for f in r["figures"]],
-        "rows": parts,
-        "stages": {k: _headline(v) for k, v in runs.items()},
-        "warnings": [f"{k}: {w}" for k, v in runs.items() for w in v.get("warnings", [])],
-    }
+        runs, projection_only = _before_after(SfmOutputs(sfm), scan, cp, footprint, regions, o)
+    summary = CompareSummary(
+        scan=str(scan), settings=cp.model_dump(mode="json"), footprint=_tuple(footprint),
+        regions=tuple(sorted(regions)), comparisons=tuple(runs), projection_only=projection_only,
+        provenance=p.provenance(), seconds=round(time.perf_counter() - t0, 2),
+    )  # fmt: skip
+    save_summary(o, summary)
+    producer, dam = compare_producer(summary.to_json()), cfg.name if cfg is not None else "unnamed"
+    for run in runs:
+        save_compare_rows_task(
+            compare_rows(run.to_json(), run.label),
+            tables or o.tables,
+            dam,
+            epoch or _epoch_of(scan),
+            producer,
+        )
+    return summary
 
 
 @flow(name="compare-epochs", persist_result=False)
@@ -182,7 +153,7 @@ def change_flow(
     crop: bool = True,
     epochs: tuple[str, str] | None = None,
     tables: Path | None = None,
-) -> dict[str, Any]:
+) -> ChangeSummary:
     """The surface change from one epoch's cloud to another's (M3C2, significant areas).
 
     Parameters
@@ -198,36 +169,76 @@ def change_flow(
     p = params or Params()
     cp: CompareParams = p.compare.model_copy(update={"crop": crop})
     cfg = load_dam_config(dam_config) if dam_config is not None else None
-    footprint, regions = _areas(cfg, crop)
-    footprint = _crop_area(footprint, cp.crop_margin_m)
+    footprint, regions = _areas(cfg, cp)
     o = CompareOutputs(out)
     out.mkdir(parents=True, exist_ok=True)
     e1, e2 = epochs or (_epoch_of(first), _epoch_of(second))
     change = change_task(first, second, cp, footprint, regions, out, f"{e1} → {e2}")
-    doc: dict[str, Any] = {
-        "damwatch_compare": 1,
-        "frame": "local",
-        "epochs": [e1, e2],
-        "settings": cp.model_dump(mode="json"),
-        "footprint": footprint,
-        "regions": sorted(regions),
-        **change,
-        **p.provenance(),
-        "seconds": round(time.perf_counter() - t0, 2),
-    }
-    write_json_atomic(doc, o.summary)
-    dam = cfg.name if cfg is not None else "unnamed"
-    part = save_compare_rows_task(
-        compare_rows(change, "change", reference_epoch=e1), tables or o.tables, dam, e2, compare_producer(doc)
+    summary = ChangeSummary.from_json(
+        {"damwatch_compare": 1, "epochs": [e1, e2], "settings": cp.model_dump(mode="json"),
+         "footprint": footprint, "regions": sorted(regions), **change, **p.provenance(),
+         "seconds": round(time.perf_counter() - t0, 2)}
+    )  # fmt: skip
+    save_summary(o, summary)
+    rows = compare_rows(change, "change", reference_epoch=e1)
+    save_compare_rows_task(
+        rows,
+        tables or o.tables,
+        cfg.name if cfg is not None else "unnamed",
+        e2,
+        compare_producer(summary.to_json()),
     )
-    return {
-        "summary": o.summary,
-        "figures": change["figures"],
-        "rows": [part],
-        "areas": change["significant_areas"],
-        "m3c2": change["m3c2"]["overall"],
-        "warnings": change["warnings"],
-    }
+    return summary
+
+
+def _against_scan(
+    cloud: Path,
+    scan: Path,
+    cp: CompareParams,
+    footprint: list[tuple[float, float]] | None,
+    regions: dict[str, list[tuple[float, float]]],
+    out: Path,
+    label: str,
+    definition: str | None = None,
+) -> ScanComparison:
+    """One cloud compared with the scan by the compare task."""
+    doc = cloud_compare_task(cloud, scan, cp, footprint, regions, out, label)
+    return ScanComparison.from_json(label, doc | {"definition": definition})
+
+
+def _before_after(
+    s: SfmOutputs,
+    scan: Path,
+    cp: CompareParams,
+    footprint: list[tuple[float, float]] | None,
+    regions: dict[str, list[tuple[float, float]]],
+    o: CompareOutputs,
+) -> tuple[list[ScanComparison], dict[str, Any]]:
+    """An sfm run's GNSS-only cloud (``before``, written to ``o.gnss_cloud``) and its registered
+    one (``after``) against the scan, and how far the projection alone leaves the first.
+
+    Raises
+    ------
+    DamwatchError
+        The run's reconstruction, transform or registered cloud is missing.
+    """
+    for needed in (s.sfm, s.transform, s.cloud):
+        if not needed.exists():
+            raise DamwatchError(
+                f"{needed}: not there; give the output folder of a finished sfm run (with GCPs)"
+            )
+    g = gnss_cloud(s.sfm, s.transform)
+    write_cloud(g.local_m, g.colours, o.gnss_cloud)
+    runs = [
+        _against_scan(o.gnss_cloud, scan, cp, footprint, regions, o.path, "before", GNSS_NOTE),
+        _against_scan(s.cloud, scan, cp, footprint, regions, o.path, "after", GCP_NOTE),
+    ]
+    offset = np.linalg.norm(g.projected_m.mean(axis=0) - _centroid(scan, cp))
+    return runs, {"note": PROJECTION_NOTE, "centroid_offset_m": float(offset)}
+
+
+def _tuple(footprint: list[tuple[float, float]] | None) -> tuple[tuple[float, float], ...] | None:
+    return None if footprint is None else tuple(footprint)
 
 
 def _epoch_of(path: Path) -> str:
@@ -240,8 +251,3 @@ def _centroid(path: Path, cp: CompareParams) -> Any:
     from damwatch.clouds.io import read_points
 
     return read_points(path, voxel_m=cp.voxel_m).mean(axis=0)
-
-
-def _headline(run: dict[str, Any]) -> dict[str, Any]:
-    key = "signed" if "signed" in run else "m3c2"
-    return dict(run[key]["overall"])

@@ -256,10 +256,10 @@ def inspect_flow(
             ),
         )
         if compared is not None:
-            for label, headline in compared["stages"].items():  # before (GNSS only) and after
+            for c in compared.comparisons:  # before (GNSS only) and after
                 stages["compare"] |= {
-                    f"{label}_median_m": headline.get("median_m"),
-                    f"{label}_rms_m": headline.get("rms_m"),
+                    f"{c.label}_median_m": c.headline().get("median_m"),
+                    f"{c.label}_rms_m": c.headline().get("rms_m"),
                 }
     else:
         why = "no laser scan in the flight" if scan is None else "no registered SfM cloud"
