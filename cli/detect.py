@@ -200,7 +200,9 @@ def detect_predict(
     from damwatch.dataset import DetectOutputs
     from damwatch.detect.backend import load_detector
     from damwatch.detect.infer import predict_folder
-    from flows.detect import record_detections
+    from damwatch.detect.outputs import save_detections, save_summary
+    from damwatch.detect.summary import DetectSummary
+    from damwatch.detect.weights import model_hash
 
     if not images.is_dir():
         raise DamwatchError(f"{images}: no such folder (--images)")
@@ -224,15 +226,18 @@ def detect_predict(
             full_frame=p.full_frame,
         )
     seconds = time.perf_counter() - t0
-    frame, _ = record_detections(
-        outputs, done.detections, done.sizes, done.skipped, path, seconds, p, params.provenance()
-    )
-    for name, reason in done.skipped.items():
-        typer.echo(f"skipped: {name}: {reason}", err=True)
-    per_image = seconds / max(len(done.detections), 1)
+    rows = save_detections(outputs, done.detections, done.sizes, path)
+    summary = DetectSummary.of_pass(
+        images=len(done.detections), skipped=done.skipped, seconds=seconds, weights=str(path),
+        model=model_hash(path), detections=len(rows), labels=str(outputs.labels),
+        settings=p.model_dump(mode="json"), provenance=params.provenance(),
+    )  # fmt: skip
+    save_summary(outputs, summary)
+    for line in summary.warnings():
+        typer.echo(line, err=True)
     typer.echo(
-        f"{len(frame)} detections in {len(done.detections)} images "
-        f"({'sliced' if p.sliced else 'whole'}, {per_image:.2f} s an image) → {out}"
+        f"{summary.detections} detections in {summary.images} images "
+        f"({'sliced' if p.sliced else 'whole'}, {summary.seconds_per_image:.2f} s an image) → {out}"
     )
     if not done.detections and done.skipped:
         raise DamwatchError(f"{images}: no image could be read")

@@ -493,6 +493,8 @@ class DetectOutputs:
     """The ``detections`` table's rows (image, box in pixels, score, class, model hash)."""
     summary = At("detect.json")
     """Counts, seconds per image, what could not be read."""
+    tables = At("tables")
+    """The default parquet tables root."""
     log = At(LOG_NAME)
 
 

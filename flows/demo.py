@@ -23,6 +23,7 @@ import pandas as pd
 from damwatch.atomic import write_json_atomic
 from damwatch.damconfig import load_dam_config
 from damwatch.dataset import DemoOutputs, EpochRun, InspectionOutputs
+from damwatch.detect.outputs import load_summary as load_detect_summary
 from damwatch.fence.outputs import FenceCounts
 from damwatch.localise.outputs import load_summary as load_localise_summary
 from damwatch.params import Params, SynthParams
@@ -195,8 +196,7 @@ def _detection_lines(
     from damwatch.detect.score import HEIGHT_BANDS_PX, match_flight, recall_by_size
     from damwatch.ingest.cameras import read_cameras
 
-    summary = json.loads(run.detect.summary.read_text(encoding="utf-8"))
-    coarse: dict[str, float] = summary.get("too_coarse", {})
+    coarse = load_detect_summary(run.detect).too_coarse
     epoch = out.twin.epoch(run.path.name)
     records = read_cameras(epoch.images()).records
     sizes = {

@@ -25,19 +25,19 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
-import pandas as pd
 import torch
 from prefect import flow, unmapped
 
 from damwatch import store
-from damwatch.atomic import atomic_file, write_json_atomic
+from damwatch.atomic import write_json_atomic
 from damwatch.dataset import DetectorModels, DetectOutputs
 from damwatch.detect.boards import detections_on_boards, read_board_sightings
-from damwatch.detect.data import IMAGE_SUFFIXES, assign_folds, write_folds
+from damwatch.detect.data import assign_folds, image_files, write_folds
 from damwatch.detect.gsd import too_coarse
 from damwatch.detect.kfold import fold_indices, image_keys, summarise_folds
-from damwatch.detect.output import detections_frame, write_yolo_predictions
+from damwatch.detect.outputs import save_detections, save_labels, save_summary
 from damwatch.detect.sources import read_dataset
+from damwatch.detect.summary import DetectSummary, TileCounts
 from damwatch.detect.weights import (
     model_hash,
     read_sidecar,
@@ -46,12 +46,11 @@ from damwatch.detect.weights import (
     sidecar_path,
     write_tensors,
 )
-from damwatch.errors import InputFileError
 from damwatch.params import Params, PredictParams
 from flows.runners import Gathered, gather, task_runner
 from tasks.detect import detect_task, train_task
 
-__all__ = ["ablation_flow", "detect_flow", "kfold_flow", "record_detections", "train_flow"]
+__all__ = ["ablation_flow", "detect_flow", "kfold_flow", "train_flow"]
 
 
 @flow(name="detect-images", persist_result=False)
@@ -75,7 +74,7 @@ def detect_flow(
     dask: str | None = None,
     boards: Path | None = None,
     search: Mapping[str, list[bool] | None] | None = None,
-) -> dict[str, Any]:
+) -> DetectSummary:
     """Detect people in every image of ``images``; record them in ``out`` and the tables.
 
     Parameters
@@ -95,125 +94,41 @@ def detect_flow(
     search
         Image file name → the tiles of its sliced pass to run (``zone_tiles_task``); an
         image not named, or ``None``, has every tile searched.
-
-    Returns
-    -------
-    dict
-        ``labels`` (the YOLO files with scores, for ``localise``), ``detections`` (count),
-        ``images``, ``skipped`` (image → reason), ``model``, ``seconds_per_image``,
-        ``cached`` (how many images' results came from the task cache), and with
-        ``boards`` ``on_gcp_boards`` (``image, line, gcp, score`` per detection on one);
-        ``tiles`` with ``search``: ``images`` with zone tiles, their tiles ``searched`` and
-        ``skipped`` (outside every fence zone); ``too_coarse``: image → its ground sampling
-        distance, m/px, for the frames not searched (coarser than ``detect.predict.max_gsd_m``).
     """
     p = params or Params()
     outputs = DetectOutputs(out)
     path = resolve_weights(weights if weights is not None else p.detect.predict.weights)
-    files = (
-        sorted(f for f in Path(images).iterdir() if f.suffix.lower() in IMAGE_SUFFIXES)
-        if Path(images).is_dir()
-        else []
-    )
-    if not files:
-        raise InputFileError(Path(images), "no images to search (JPEG, PNG, TIFF or BMP files)")
+    files = image_files(Path(images))
     coarse = too_coarse(files, p.detect.predict.max_gsd_m)
     files = [f for f in files if f.name not in coarse]
-    t0 = time.perf_counter()
-    threads = torch.get_num_threads()
+    masks = [(search or {}).get(f.name) for f in files]
+    t0, threads = time.perf_counter(), torch.get_num_threads()
     try:
-        masks = [(search or {}).get(f.name) for f in files]
         gathered = _detect_images.with_options(task_runner=task_runner(dask))(
             files, path, p.detect.predict, masks
         )
     finally:
         torch.set_num_threads(threads)
     seconds = time.perf_counter() - t0
-    found = gathered.results
-    done = {r["image"]: r for r in found if "error" not in r}
+    done = {r["image"]: r for r in gathered.results if "error" not in r}
     dets = {n: torch.tensor(r["detections"], dtype=torch.float64).reshape(-1, 6) for n, r in done.items()}
     sizes = {n: (int(r["width"]), int(r["height"])) for n, r in done.items()}
-    for name, d in dets.items():
-        write_yolo_predictions(outputs.labels / f"{Path(name).stem}.txt", d, *sizes[name])
-    skipped = {r["image"]: r["error"] for r in found if "error" in r}
-    extra: dict[str, Any] = {
-        "epoch": epoch,
-        "task_runner": dask or "threads",
-        "cached": gathered.cached,
-        "too_coarse": coarse,
-    }
-    if boards is not None:
-        extra["on_gcp_boards"] = detections_on_boards(dets, read_board_sightings(boards))
-    if search is not None:
-        known = [m for m in masks if m is not None]
-        extra["tiles"] = {
-            "images": len(known),  # the others: every tile, their pose or surface unknown
-            "searched": sum(map(sum, known)),
-            "skipped": sum(len(m) - sum(m) for m in known),
-        }
-    rows, summary = record_detections(
-        outputs, dets, sizes, skipped, path, seconds, p.detect.predict, p.provenance(), extra=extra
-    )
+    save_labels(outputs, dets, sizes)
+    rows = save_detections(outputs, dets, sizes, path)
+    summary = DetectSummary.of_pass(
+        images=len(dets), skipped={r["image"]: r["error"] for r in gathered.results if "error" in r},
+        seconds=seconds, weights=str(path), model=model_hash(path), detections=len(rows),
+        labels=str(outputs.labels), settings=p.detect.predict.model_dump(mode="json"), epoch=epoch,
+        task_runner=dask or "threads", cached=gathered.cached, too_coarse=coarse,
+        on_gcp_boards=None if boards is None else detections_on_boards(dets, read_board_sightings(boards)),
+        tiles=None if search is None else TileCounts.of_masks(masks), provenance=p.provenance(),
+    )  # fmt: skip
+    save_summary(outputs, summary)
     store.append(
-        tables or out / "tables",
-        "detections",
-        rows,
-        dam=dam,
-        epoch=epoch,
-        crs="",
-        frame="image",
-        producer=summary["model"],
-    )
+        tables or outputs.tables, "detections", rows, dam=dam, epoch=epoch, crs="", frame="image",
+        producer=summary.model,
+    )  # fmt: skip
     return summary
-
-
-def record_detections(
-    outputs: DetectOutputs,
-    detections: dict[str, torch.Tensor],
-    sizes: dict[str, tuple[int, int]],
-    skipped: dict[str, str],
-    weights: Path,
-    seconds: float,
-    predict: PredictParams,
-    provenance: dict[str, Any],
-    extra: dict[str, Any] | None = None,
-) -> tuple[pd.DataFrame, dict[str, Any]]:
-    """Write a detection run's ``detections.parquet`` and ``detect.json`` (the label files
-    are the caller's); return the table's rows and the summary.
-
-    Parameters
-    ----------
-    detections, sizes
-        Image file name → ``(n, 6)`` detections in its pixels, and its ``(width, height)``.
-    skipped
-        Image file name → why it was not searched.
-    seconds
-        Wall time of the search.
-    predict, provenance
-        The settings it ran with, and the params file and values (recorded).
-    """
-    side = read_sidecar(weights)
-    names = {int(k): str(v) for k, v in (side.get("names") or {"0": "person"}).items()}
-    mhash = model_hash(weights)
-    rows = detections_frame(detections, sizes, names, mhash)
-    with atomic_file(outputs.detections) as fh:
-        rows.to_parquet(fh, index=False)
-    searched = len(detections) + len(skipped)
-    summary = {
-        "damwatch_detect": 1,
-        **(extra or {}),
-        "weights": str(weights),
-        "model": mhash,
-        "images": len(detections),
-        "detections": len(rows),
-        "skipped": skipped,
-        "seconds": round(seconds, 2),
-        "seconds_per_image": seconds / max(searched, 1),
-        "labels": str(outputs.labels),
-        "detect_predict": predict.model_dump(mode="json"),
-    } | provenance
-    write_json_atomic(summary, outputs.summary)
-    return rows, summary
 
 
 @flow(name="detector-kfold", persist_result=False)

@@ -19,6 +19,7 @@ import json
 import shutil
 import time
 from collections.abc import Callable
+from dataclasses import asdict
 from pathlib import Path
 from typing import Any, TypeVar
 
@@ -28,7 +29,8 @@ from damwatch import store
 from damwatch.atomic import write_json_atomic
 from damwatch.damconfig import DamConfig, load_dam_config
 from damwatch.dataset import DamData, InspectionOutputs
-from damwatch.detect.data import IMAGE_SUFFIXES
+from damwatch.detect.data import image_files
+from damwatch.detect.summary import DetectSummary
 from damwatch.detect.weights import resolve_weights
 from damwatch.errors import ConfigError, DamwatchError
 from damwatch.localise.summary import LocaliseSummary
@@ -96,7 +98,7 @@ def _zone_tiles(
     pp = p.detect.predict
     if not (pp.zone_tiles_only and pp.sliced and cfg.fence_zones and surface is not None and transform):
         return None
-    files = sorted(f for f in images.iterdir() if f.suffix.lower() in IMAGE_SUFFIXES)
+    files = image_files(images)
     weights = resolve_weights(pp.weights)
     masks = zone_tiles_task(files, transform, surface, list(cfg.fence_zones), weights, p)
     return {f.name: m for f, m in zip(files, masks, strict=True)}
@@ -206,17 +208,8 @@ def inspect_flow(
         ),
     )  # fmt: skip
     if detected is not None:
-        stages["detect"] |= {k: detected[k] for k in ("model", "images", "detections", "seconds_per_image")}
-        stages["detect"]["on_gcp_boards"] = len(detected.get("on_gcp_boards", []))
-        if "tiles" in detected:
-            stages["detect"]["tiles"] = detected["tiles"]
-        stages["detect"]["too_coarse"] = len(detected.get("too_coarse", {}))
-        if not detected["images"] and not detected.get("too_coarse"):  # a stage that read nothing failed
-            stages["detect"] |= {
-                "status": "failed",
-                "error": f"no image could be read ({run.detect.summary})",
-            }
-    labels = Path(detected["labels"]) if detected is not None and detected["images"] else None
+        stages["detect"] |= _detect_figures(detected, run.detect.summary)
+    labels = Path(detected.labels) if detected is not None and detected.images else None
     located = _stage(
         stages,
         "localise",
@@ -378,6 +371,23 @@ def _status(summary: dict[str, Any], t0: float) -> None:
     failed = [name for name, s in summary["stages"].items() if s["status"] == "failed"]
     summary |= {"status": "partial" if failed else "complete", "failed": failed}
     summary["seconds"] = round(time.perf_counter() - t0, 1)
+
+
+def _detect_figures(detected: DetectSummary, summary: Path) -> dict[str, Any]:
+    """The detector's counts worth a line in the summary; a pass that read nothing failed."""
+    figures: dict[str, Any] = {
+        "model": detected.model,
+        "images": detected.images,
+        "detections": detected.detections,
+        "seconds_per_image": detected.seconds_per_image,
+        "on_gcp_boards": len(detected.on_gcp_boards or ()),
+    }
+    if detected.tiles is not None:
+        figures["tiles"] = asdict(detected.tiles)
+    figures["too_coarse"] = len(detected.too_coarse)
+    if not detected.images and not detected.too_coarse:
+        figures |= {"status": "failed", "error": f"no image could be read ({summary})"}
+    return figures
 
 
 def _localise_figures(located: LocaliseSummary) -> dict[str, Any]:

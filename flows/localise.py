@@ -149,7 +149,7 @@ def localise_flow(
         detected = detect_flow(
             images, outputs.detect, p, dam=cfg.name, epoch=epoch_id, tables=tables, weights=weights, dask=dask
         )
-        labels = Path(detected["labels"])
+        labels = Path(detected.labels)
 
     _, _, transform_doc = read_transform(transform_json)  # a bad transform or surface fails here, once
     if surface is not None:
@@ -187,7 +187,11 @@ def localise_flow(
         cached=found.cached,
         task_runner=dask or "threads",
         provenance=p.provenance(),
-        detect=DetectorRun.from_json(detected) if detected is not None else None,
+        detect=None
+        if detected is None
+        else DetectorRun(
+            detected.model, detected.images, detected.detections, detected.skipped, detected.seconds_per_image
+        ),
         fence=fence,
         seconds=round(time.perf_counter() - t0, 2),
     )

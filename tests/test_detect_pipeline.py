@@ -301,6 +301,7 @@ def test_a_detection_is_on_what_its_box_covers() -> None:
 
 def test_detections_on_the_gcp_boards_are_listed(tmp_path: Path) -> None:
     from damwatch.detect.boards import detections_on_boards, read_board_sightings, write_board_sightings
+    from damwatch.detect.summary import BoardHit
     from damwatch.errors import InputFileError
 
     path = tmp_path / "gcp_boards.csv"
@@ -311,8 +312,8 @@ def test_detections_on_the_gcp_boards_are_listed(tmp_path: Path) -> None:
         "A.JPG": torch.tensor([[0.0, 0.0, 5.0, 5.0, 0.9, 0.0], [10.0, 10.0, 20.0, 30.0, 0.6, 0.0]]),
         "B.JPG": torch.tensor([[10.0, 10.0, 20.0, 30.0, 0.8, 0.0]]),  # no board known in B
     }
-    assert detections_on_boards(dets, boards) == [{"image": "A.JPG", "line": 2, "gcp": "GCP01", "score": 0.6}]
-    assert detections_on_boards({"A.JPG": torch.zeros(0, 6)}, boards) == []
+    assert detections_on_boards(dets, boards) == (BoardHit("A.JPG", 2, "GCP01", 0.6),)
+    assert detections_on_boards({"A.JPG": torch.zeros(0, 6)}, boards) == ()
     (tmp_path / "bad.csv").write_text("gcp,image,u\nGCP01,A.JPG,3\n")
     with pytest.raises(InputFileError, match=r"bad\.csv: no column u_px, v_px"):
         read_board_sightings(tmp_path / "bad.csv")

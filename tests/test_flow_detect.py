@@ -10,8 +10,9 @@ from pathlib import Path
 import pytest
 import torch
 
-from damwatch.dataset import DetectorModels
+from damwatch.dataset import DetectorModels, DetectOutputs
 from damwatch.detect.data import read_folds
+from damwatch.detect.outputs import load_summary
 from damwatch.detect.weights import load_model, read_sidecar
 from damwatch.params import DetectParams, Params
 
@@ -139,8 +140,9 @@ def test_the_same_tables_from_threads_and_from_a_two_worker_dask_cluster(
         out = tmp_path / f"out-{runner}"
         with temporary_settings({PREFECT_TASKS_REFRESH_CACHE: True}):  # each run computes afresh
             runs[runner] = detect_flow(images, out, params, dam="d", epoch="e", dask=runner)
-        assert runs[runner]["skipped"].keys() == {"broken.jpg"} and runs[runner]["images"] == 4
-        assert runs[runner]["cached"] == 0 and runs[runner]["task_runner"] == (runner or "threads")
+        assert runs[runner].skipped.keys() == {"broken.jpg"} and runs[runner].images == 4
+        assert runs[runner].cached == 0 and runs[runner].task_runner == (runner or "threads")
+        assert load_summary(DetectOutputs(out)) == runs[runner]
     threads = pd.read_parquet(tmp_path / "out-None" / "detections.parquet")
     dask = pd.read_parquet(tmp_path / "out-local" / "detections.parquet")
     assert len(threads) > 0 and threads.equals(dask)
@@ -162,7 +164,7 @@ def test_frames_too_coarse_for_people_are_named_not_searched(tiny_twin: Path, tm
     res = detect_flow(flight.images(), tmp_path / "out", params, dam="d", epoch="e")
     wide = sorted(p.name for p in flight.images().glob("*_W.JPG"))
     zoom = sorted(p.name for p in flight.images().glob("*_Z.JPG"))
-    assert sorted(res["too_coarse"]) == wide and res["images"] == len(zoom) == 8
-    assert min(res["too_coarse"].values()) > 0.07 and max(res["too_coarse"].values()) < 0.4
-    assert json.loads((tmp_path / "out" / "detect.json").read_text())["too_coarse"] == res["too_coarse"]
+    assert sorted(res.too_coarse) == wide and res.images == len(zoom) == 8
+    assert min(res.too_coarse.values()) > 0.07 and max(res.too_coarse.values()) < 0.4
+    assert json.loads((tmp_path / "out" / "detect.json").read_text())["too_coarse"] == res.too_coarse
     assert sorted(p.stem for p in (tmp_path / "out" / "labels").glob("*.txt")) == [Path(z).stem for z in zoom]

@@ -10,12 +10,12 @@ from __future__ import annotations
 
 from collections.abc import Iterable, Mapping
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 import pandas as pd
 import torch
 
+from damwatch.detect.summary import BoardHit
 from damwatch.errors import InputFileError
 
 __all__ = [
@@ -75,7 +75,7 @@ def detections_on_boards(
     detections: Mapping[str, torch.Tensor],
     boards: Mapping[str, list[tuple[str, float, float]]],
     margin_px: float = 2.0,
-) -> list[dict[str, Any]]:
+) -> tuple[BoardHit, ...]:
     """The detections that cover a board's centre.
 
     Parameters
@@ -87,9 +87,8 @@ def detections_on_boards(
 
     Returns
     -------
-    list of dict
-        ``image``, ``line`` (the detection's line in the image's label file, from 1),
-        ``gcp``, ``score``; in image and line order.
+    tuple of BoardHit
+        In image and line order (``line``: the detection's in the image's label file, from 1).
     """
     out = []
     for image in sorted(detections):
@@ -101,5 +100,5 @@ def detections_on_boards(
         for k in range(len(d)):
             if hits[k].any():
                 gcp = seen[int(np.argmax(hits[k]))][0]
-                out.append({"image": image, "line": k + 1, "gcp": gcp, "score": round(float(d[k, 4]), 4)})
-    return out
+                out.append(BoardHit(image, k + 1, gcp, round(float(d[k, 4]), 4)))
+    return tuple(out)

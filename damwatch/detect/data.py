@@ -39,6 +39,7 @@ __all__ = [
     "LabelledImage",
     "YoloSplit",
     "assign_folds",
+    "image_files",
     "load_image",
     "load_sample",
     "read_folds",
@@ -52,6 +53,22 @@ IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png", ".tif", ".tiff", ".bmp")
 
 MAX_PIXELS = 120_000_000
 """Largest image decoded."""
+
+
+def image_files(folder: Path) -> list[Path]:
+    """The images of ``folder`` (:data:`IMAGE_SUFFIXES`), in name order.
+
+    Raises
+    ------
+    InputFileError
+        ``folder`` is not a folder, or holds no image.
+    """
+    found = (
+        sorted(f for f in folder.iterdir() if f.suffix.lower() in IMAGE_SUFFIXES) if folder.is_dir() else []
+    )
+    if not found:
+        raise InputFileError(folder, "no images to search (JPEG, PNG, TIFF or BMP files)")
+    return found
 
 
 @dataclass(frozen=True)

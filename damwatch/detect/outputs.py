@@ -1,0 +1,77 @@
+"""A detector pass on disk (:class:`damwatch.dataset.DetectOutputs`): ``labels/`` (one YOLO
+file with scores per image), ``detections.parquet`` (the ``detections`` table's rows) and
+``detect.json`` (the pass's :class:`~damwatch.detect.summary.DetectSummary`)."""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Mapping
+from pathlib import Path
+
+import pandas as pd
+from torch import Tensor
+
+from damwatch.atomic import atomic_file, write_json_atomic
+from damwatch.dataset import DetectOutputs
+from damwatch.detect.output import detections_frame, write_yolo_predictions
+from damwatch.detect.summary import DetectSummary
+from damwatch.detect.weights import model_hash, read_sidecar
+from damwatch.errors import InputFileError
+
+__all__ = ["load_summary", "save_detections", "save_labels", "save_summary"]
+
+
+def save_labels(
+    out: DetectOutputs, detections: Mapping[str, Tensor], sizes: Mapping[str, tuple[int, int]]
+) -> None:
+    """One YOLO label file with scores per image under ``out.labels``.
+
+    Parameters
+    ----------
+    detections, sizes
+        Image file name → ``(n, 6)`` detections in its pixels, and its ``(width, height)``.
+    """
+    for name, d in detections.items():
+        write_yolo_predictions(out.labels / f"{Path(name).stem}.txt", d, *sizes[name])
+
+
+def save_detections(
+    out: DetectOutputs,
+    detections: Mapping[str, Tensor],
+    sizes: Mapping[str, tuple[int, int]],
+    weights: Path,
+) -> pd.DataFrame:
+    """Write ``detections.parquet`` (atomically) and return its rows
+    (:func:`damwatch.detect.output.detections_frame`, stamped with the weights' hash and
+    class names)."""
+    side = read_sidecar(weights)
+    names = {int(k): str(v) for k, v in (side.get("names") or {"0": "person"}).items()}
+    rows = detections_frame(detections, sizes, names, model_hash(weights))
+    out.path.mkdir(parents=True, exist_ok=True)
+    with atomic_file(out.detections) as fh:
+        rows.to_parquet(fh, index=False)
+    return rows
+
+
+def save_summary(out: DetectOutputs, summary: DetectSummary) -> None:
+    """Write ``detect.json`` under ``out`` (atomically)."""
+    write_json_atomic(summary.to_json(), out.summary)
+
+
+def load_summary(out: DetectOutputs) -> DetectSummary:
+    """Read ``detect.json`` from ``out``.
+
+    Raises
+    ------
+    InputFileError
+        The file is missing, not JSON, or not a detection summary.
+    """
+    path = out.summary
+    try:
+        return DetectSummary.from_json(json.loads(path.read_text(encoding="utf-8")))
+    except FileNotFoundError:
+        raise InputFileError(path, "no detection summary here: run `damwatch detect predict` first") from None
+    except (OSError, ValueError, KeyError, TypeError) as exc:
+        raise InputFileError(
+            path, f"not a detection summary ({exc}): run `damwatch detect predict` again"
+        ) from None
