@@ -56,16 +56,8 @@ def sfm(
     log = SfmOutputs(out).log
     with long_run(log, verbose):
         res = sfm_flow(epoch, dam, out, params, gcps=gcps, tables=tables, use_gcps=not no_gcps)
-    for reason in res["skipped"]:
-        typer.echo(f"skipped: {reason}", err=True)
-    cached = " (cached)" if res["sfm_cached"] else ""
-    typer.echo(f"{res['registered']} of {res['images']} images registered{cached}")
-    typer.echo(f"registration → {res['registration']}")
-    for key in ("transform", "transform_gcp"):
-        if key in res:
-            typer.echo(f"{key.replace('_', ' ')} → {res[key]}")
-    if res.get("prior_warning"):
-        typer.echo(f"warning: {res['prior_warning']}")
-    for note in res["notes"]:
-        typer.echo(f"note: {note}")
+    for line in res.summary_lines():
+        typer.echo(line)
+    for line in res.warnings():  # the images left out to stderr, what to look at after the figures
+        typer.echo(line, err=line.startswith("skipped: "))
     typer.echo(f"full log → {log}")

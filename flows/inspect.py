@@ -19,7 +19,7 @@ import json
 import shutil
 import time
 from collections.abc import Callable
-from dataclasses import asdict
+from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any, TypeVar
 
@@ -27,8 +27,9 @@ from prefect import flow
 
 from damwatch import store
 from damwatch.atomic import write_json_atomic
+from damwatch.compare.summary import CompareSummary
 from damwatch.damconfig import DamConfig, load_dam_config
-from damwatch.dataset import DamData, InspectionOutputs
+from damwatch.dataset import DamData, EpochData, EpochRun, InspectionOutputs
 from damwatch.detect.data import image_files
 from damwatch.detect.summary import DetectSummary
 from damwatch.detect.weights import resolve_weights
@@ -36,6 +37,8 @@ from damwatch.errors import ConfigError, DamwatchError
 from damwatch.localise.summary import LocaliseSummary
 from damwatch.params import Params, load_params
 from damwatch.report import write_report
+from damwatch.sfm.summary import SfmSummary
+from damwatch.thermal.summary import ThermalSummary
 from flows.compare import compare_flow
 from flows.detect import detect_flow
 from flows.localise import localise_flow
@@ -71,18 +74,6 @@ R = TypeVar("R")
 """A later stage's result."""
 
 
-def _stage(stages: dict[str, Any], name: str, run: Callable[[], R]) -> R | None:
-    """Run one later stage; a damwatch error is its recorded failure, not the inspection's."""
-    t0 = time.perf_counter()
-    try:
-        result = run()
-    except DamwatchError as exc:
-        stages[name] = {"status": "failed", "error": " ".join(str(exc).split())}
-        return None
-    stages[name] = {"status": "done", "seconds": round(time.perf_counter() - t0, 1)}
-    return result
-
-
 def _no_transform(dam: InspectionOutputs, epoch: str) -> ConfigError:
     return ConfigError(
         f"{epoch}: no GCPs seen in this flight and no current transform for dam '{dam.dam}' in "
@@ -104,13 +95,13 @@ def _zone_tiles(
     return {f.name: m for f, m in zip(files, masks, strict=True)}
 
 
-def _choose_transform(sfm: dict[str, Any], dam: InspectionOutputs, epoch: str) -> tuple[Path, str]:
+def _choose_transform(sfm: SfmSummary, dam: InspectionOutputs, epoch: str) -> tuple[Path, str]:
     """This flight's fitted transform (which becomes the dam's current one), else the current one."""
-    if "transform" in sfm:
+    if sfm.transform is not None:
         current = dam.current_transform
         current.parent.mkdir(parents=True, exist_ok=True)
-        shutil.copyfile(sfm["transform"], current)
-        return Path(sfm["transform"]), f"fitted on this flight ({epoch})"
+        shutil.copyfile(sfm.transform, current)
+        return Path(sfm.transform), f"fitted on this flight ({epoch})"
     if dam.current_transform.is_file():
         return dam.current_transform, "the dam's current transform (this flight has no GCPs)"
     raise _no_transform(dam, epoch)
@@ -186,82 +177,17 @@ def inspect_flow(
         flight.path, dam_config, run.sfm.path, p, tables=dam.tables, cache_root=run.cache, use_gcps=use_gcps
     )
     transform, transform_source = _choose_transform(sfm, dam, epoch)
-    stages: dict[str, Any] = {
-        "sfm": {
-            "status": "done",
-            "registered": sfm["registered"],
-            "images": sfm.get("images"),
-            "zoom_images": sfm.get("zoom_images"),
-            "skipped": sfm.get("skipped", []),
-            "cached": sfm.get("sfm_cached"),
-            "seconds": round(time.perf_counter() - t0, 1),
-        }
-    }
     surface = flight.scan_if_any() or (run.sfm.cloud if run.sfm.cloud.is_file() else None)
-    detected = _stage(
-        stages,
-        "detect",
-        lambda: detect_flow(
-            flight.images(), run.detect.path, p, dam=cfg.name, epoch=epoch, tables=dam.tables, dask=dask,
-            boards=run.sfm.gcp_boards if run.sfm.gcp_boards.is_file() else None,
-            search=_zone_tiles(flight.images(), transform, surface, cfg, p),
-        ),
-    )  # fmt: skip
-    if detected is not None:
-        stages["detect"] |= _detect_figures(detected, run.detect.summary)
-    labels = Path(detected.labels) if detected is not None and detected.images else None
-    located = _stage(
-        stages,
-        "localise",
-        lambda: localise_flow(
-            flight.path, dam_config, transform, run.localise.path, p, labels=labels, detector=False,
-            surface=surface, tables=dam.tables, dask=dask,
-        ),
-    )  # fmt: skip
-    if located is not None:
-        stages["localise"] |= _localise_figures(located)
-    if flight.thermal.is_dir():
-        seepage = _stage(
-            stages,
-            "thermal",
-            lambda: thermal_detect_flow(
-                flight.path, dam_config, transform, run.thermal.path, p, surface=surface,
-                tables=dam.tables, dask=dask,
-            ),
-        )  # fmt: skip
-        if seepage is not None and not seepage.images_used:  # a stage that read nothing failed
-            n = len(seepage.unreadable) + len(seepage.unposed)
-            stages["thermal"] = {
-                "status": "failed",
-                "error": f"no thermal image could be used ({n} unreadable or unposed: {run.thermal.summary})",
-            }
-        elif seepage is not None:
-            stages["thermal"] |= {"anomalies": seepage.anomalies, "by_status": dict(seepage.by_status)}
-    else:
-        stages["thermal"] = {"status": "skipped", "note": f"no thermal images ({flight.thermal})"}
-    scan = flight.scan_if_any()
-    if scan is not None and run.sfm.cloud.is_file():
-        compared = _stage(
-            stages,
-            "compare",
-            lambda: compare_flow(
-                scan, run.compare.path, dam_config, sfm=run.sfm.path, params=p, epoch=epoch, tables=dam.tables
-            ),
-        )
-        if compared is not None:
-            for c in compared.comparisons:  # before (GNSS only) and after
-                stages["compare"] |= {
-                    f"{c.label}_median_m": c.headline().get("median_m"),
-                    f"{c.label}_rms_m": c.headline().get("rms_m"),
-                }
-    else:
-        why = "no laser scan in the flight" if scan is None else "no registered SfM cloud"
-        stages["compare"] = {"status": "skipped", "note": why}
+    later = _Later(
+        dam_config, cfg, p, flight, run, dam, transform, surface, dask, {"sfm": _sfm_figures(sfm, t0)}
+    )
+    later.people()
+    later.seepage()
+    later.compare()
     if not store.read(dam.tables, "seepage", dam=cfg.name).empty:
-        _stage(stages, "trend", lambda: seepage_trend(dam_config, dam.tables, dam.trend.path, p))
+        later.stage("trend", lambda: seepage_trend(dam_config, dam.tables, dam.trend.path, p))
     else:
-        stages["trend"] = {"status": "skipped", "note": "no seepage rows for this dam yet"}
-
+        later.skip("trend", "no seepage rows for this dam yet")
     summary: dict[str, Any] = {
         "damwatch_inspection": 1,
         "dam": cfg.name,
@@ -269,16 +195,106 @@ def inspect_flow(
         "transform": str(transform),
         "transform_source": transform_source,
         "tables": str(dam.tables),
-        "stages": stages,
+        "stages": later.stages,
         "inputs": key,
     } | p.provenance()
     _status(summary, t0)
-    _stage(stages, "report", lambda: {"page": write_report(flight, run, dam, cfg, summary)})
-    if stages["report"]["status"] == "done":
-        stages["report"]["page"] = str(dam.report(epoch))
+    later.stage(
+        "report", lambda: write_report(flight, run, dam, cfg, summary), lambda page: {"page": str(page)}
+    )
     _status(summary, t0)
     write_json_atomic(summary, run.summary)  # last: its presence marks the epoch inspected
     return summary
+
+
+@dataclass
+class _Later:
+    """One inspection's later stages: what each needs, and their records (``stages``)."""
+
+    dam_config: Path
+    cfg: DamConfig
+    p: Params
+    flight: EpochData
+    run: EpochRun
+    dam: InspectionOutputs
+    transform: Path
+    surface: Path | None
+    dask: str | None
+    stages: dict[str, Any]
+
+    def stage(
+        self, name: str, run: Callable[[], R], figures: Callable[[R], dict[str, Any]] | None = None
+    ) -> R | None:
+        """Run one stage; record its time and ``figures`` of its result (a ``status`` among
+        them overrides ``done``); a damwatch error is its recorded failure, not the inspection's."""
+        t0 = time.perf_counter()
+        try:
+            result = run()
+        except DamwatchError as exc:
+            self.stages[name] = {"status": "failed", "error": " ".join(str(exc).split())}
+            return None
+        self.stages[name] = {"status": "done", "seconds": round(time.perf_counter() - t0, 1)}
+        if figures is not None:
+            self.stages[name] |= figures(result)
+        return result
+
+    def skip(self, name: str, why: str) -> None:
+        """Record a stage that had nothing to work on."""
+        self.stages[name] = {"status": "skipped", "note": why}
+
+    def people(self) -> None:
+        """Detect (outside the fence zones' tiles only where asked), then locate and fence."""
+        f, run, p = self.flight, self.run, self.p
+        boards = run.sfm.gcp_boards if run.sfm.gcp_boards.is_file() else None
+        detected = self.stage(
+            "detect",
+            lambda: detect_flow(
+                f.images(), run.detect.path, p, dam=self.cfg.name, epoch=f.id, tables=self.dam.tables,
+                dask=self.dask, boards=boards,
+                search=_zone_tiles(f.images(), self.transform, self.surface, self.cfg, p),
+            ),
+            lambda d: _detect_figures(d, run.detect.summary),
+        )  # fmt: skip
+        labels = Path(detected.labels) if detected is not None and detected.images else None
+        self.stage(
+            "localise",
+            lambda: localise_flow(
+                f.path, self.dam_config, self.transform, run.localise.path, p, labels=labels, detector=False,
+                surface=self.surface, tables=self.dam.tables, dask=self.dask,
+            ),
+            _localise_figures,
+        )  # fmt: skip
+
+    def seepage(self) -> None:
+        """Cold anomalies, where the flight has thermal images; one that could use none failed."""
+        if not self.flight.thermal.is_dir():
+            return self.skip("thermal", f"no thermal images ({self.flight.thermal})")
+        self.stage(
+            "thermal",
+            lambda: thermal_detect_flow(
+                self.flight.path, self.dam_config, self.transform, self.run.thermal.path, self.p,
+                surface=self.surface, tables=self.dam.tables, dask=self.dask,
+            ),
+            lambda s: _thermal_figures(s, self.run.thermal.summary),
+        )  # fmt: skip
+        return None
+
+    def compare(self) -> None:
+        """The GNSS-only and registered clouds against the flight's laser scan, where both exist."""
+        scan, run = self.flight.scan_if_any(), self.run
+        if scan is None or not run.sfm.cloud.is_file():
+            return self.skip(
+                "compare", "no laser scan in the flight" if scan is None else "no registered SfM cloud"
+            )
+        self.stage(
+            "compare",
+            lambda: compare_flow(
+                scan, run.compare.path, self.dam_config, sfm=run.sfm.path, params=self.p,
+                epoch=self.flight.id, tables=self.dam.tables,
+            ),
+            _compare_figures,
+        )  # fmt: skip
+        return None
 
 
 #: The tables each stage writes rows to (what an up-to-date inspection must still have).
@@ -371,6 +387,41 @@ def _status(summary: dict[str, Any], t0: float) -> None:
     failed = [name for name, s in summary["stages"].items() if s["status"] == "failed"]
     summary |= {"status": "partial" if failed else "complete", "failed": failed}
     summary["seconds"] = round(time.perf_counter() - t0, 1)
+
+
+def _sfm_figures(sfm: SfmSummary, t0: float) -> dict[str, Any]:
+    """The reconstruction's counts worth a line in the summary."""
+    return {
+        "status": "done",
+        "registered": sfm.registered,
+        "images": sfm.images,
+        "zoom_images": sfm.zoom_images,
+        "skipped": list(sfm.skipped),
+        "cached": sfm.sfm_cached,
+        "seconds": round(time.perf_counter() - t0, 1),
+    }
+
+
+def _thermal_figures(seepage: ThermalSummary, summary: Path) -> dict[str, Any]:
+    """The anomalies by status; a run that could use no image failed."""
+    if not seepage.images_used:
+        n = len(seepage.unreadable) + len(seepage.unposed)
+        return {
+            "status": "failed",
+            "error": f"no thermal image could be used ({n} unreadable or unposed: {summary})",
+        }
+    return {"anomalies": seepage.anomalies, "by_status": dict(seepage.by_status)}
+
+
+def _compare_figures(compared: CompareSummary) -> dict[str, Any]:
+    """The signed distances' median and RMS, before (GNSS only) and after the registration."""
+    figures: dict[str, Any] = {}
+    for c in compared.comparisons:
+        figures |= {
+            f"{c.label}_median_m": c.headline().get("median_m"),
+            f"{c.label}_rms_m": c.headline().get("rms_m"),
+        }
+    return figures
 
 
 def _detect_figures(detected: DetectSummary, summary: Path) -> dict[str, Any]:

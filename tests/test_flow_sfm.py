@@ -41,13 +41,13 @@ def test_sfm_flow_registers_exactly_and_lists_bad_images(flawed_twin: Path, tmp_
     )
     out = tmp_path / "out"
     res = sfm_flow(epoch, flawed_twin / "dam.yaml", out, params)
-    assert {re.search(r"DJI_\d+_W\.JPG", s).group(0) for s in res["skipped"]} == {  # type: ignore[union-attr]
+    assert {re.search(r"DJI_\d+_W\.JPG", s).group(0) for s in res.skipped} == {  # type: ignore[union-attr]
         "DJI_9001_W.JPG",
         "DJI_9002_W.JPG",
     }
     n_good = len(list((epoch / "rgb").glob("*_W.JPG"))) - 2  # the zoom shots are not mapped
-    assert res["registered"] >= 0.98 * n_good and res["images"] == n_good + 2
-    assert res["zoom_images"] == len(list((epoch / "rgb").glob("*_Z.JPG"))) > 0
+    assert res.registered >= 0.98 * n_good and res.images == n_good + 2
+    assert res.zoom_images == len(list((epoch / "rgb").glob("*_Z.JPG"))) > 0
 
     reg = json.loads((out / "registration.json").read_text())
     assert reg["aligned_to"] == "gcps" and reg["images"]["mean_reprojection_error_px"] < 1.0
@@ -79,12 +79,12 @@ def test_sfm_flow_registers_exactly_and_lists_bad_images(flawed_twin: Path, tmp_
     assert len(seen) >= 10 and seen <= listed  # the odm observations: the twin's own list
 
     again = sfm_flow(epoch, flawed_twin / "dam.yaml", out, params)
-    assert again["sfm_cached"] is True and again["transform_cached"] is True
+    assert again.sfm_cached is True and again.transform_cached is True
 
     # the cached result outlived its work folder: the reconstruction runs again
     shutil.rmtree(out / ".cache")
     third = sfm_flow(epoch, flawed_twin / "dam.yaml", out, params)
-    assert third["sfm_cached"] is False and third["registered"] == res["registered"]
+    assert third.sfm_cached is False and third.registered == res.registered
     assert (out / "sfm" / "sparse" / "0").is_dir()
 
 
@@ -97,14 +97,14 @@ def test_without_gcps_the_model_is_aligned_to_gnss_only(exact_twin: Path, tmp_pa
     )
     reg = json.loads((out / "registration.json").read_text())
     assert reg["aligned_to"] == "gnss" and "no transform fitted" in reg["note"]
-    assert "transform" not in res and not (out / "transform.json").exists()
+    assert res.transform is None and not (out / "transform.json").exists()
     # the twin's flight holds ODM's gcp_list.txt: the run says it was left out, and why
     gcp_list = exact_twin / "epochs" / "2024-05-06" / "gcp_list.txt"
-    assert res["notes"] == [
+    assert res.notes == (
         f"{gcp_list} (ODM's GCP list) was found but not used: --no-gcps was given",
         reg["note"],
-    ]
-    assert reg["unused_gcp_files"] == res["notes"][:1]
+    )
+    assert reg["unused_gcp_files"] == list(res.notes[:1])
 
 
 def test_a_gcp_list_in_the_wrong_zone_is_a_clear_error(exact_twin: Path, tmp_path: Path) -> None:
