@@ -28,6 +28,7 @@ from prefect import flow, unmapped
 from damwatch import store
 from damwatch.damconfig import DamConfig, load_dam_config
 from damwatch.dataset import EpochData, LocaliseOutputs
+from damwatch.detect.summary import DetectSummary
 from damwatch.fence.outputs import FenceCounts, save_fence
 from damwatch.ingest.dji import list_dji_images
 from damwatch.localise.outputs import save_summary, save_targets
@@ -67,6 +68,15 @@ def _label_file(labels: Path | None, image: Path) -> Path | None:
         return None
     label = labels / f"{image.stem}.txt"
     return label if label.is_file() else None
+
+
+def _detector_run(detected: DetectSummary | None) -> DetectorRun | None:
+    """The detector's pass as the localise summary records it (``None``: it did not run)."""
+    if detected is None:
+        return None
+    return DetectorRun(
+        detected.model, detected.images, detected.detections, detected.skipped, detected.seconds_per_image
+    )
 
 
 def _fence(
@@ -150,7 +160,6 @@ def localise_flow(
             images, outputs.detect, p, dam=cfg.name, epoch=epoch_id, tables=tables, weights=weights, dask=dask
         )
         labels = Path(detected.labels)
-
     _, _, transform_doc = read_transform(transform_json)  # a bad transform or surface fails here, once
     if surface is not None:
         surface_model(
@@ -169,31 +178,13 @@ def localise_flow(
     crs = str(transform_doc["crs"]["srs"])
     producer = targets_producer(transform_doc, p.localise, labels)
     save_table_task(targets, tables, "targets", dam=cfg.name, epoch=epoch_id, crs=crs, producer=producer)
-
-    fence = _fence(targets, cfg, p, outputs, tables, epoch_id, crs, producer)
-    summary = LocaliseSummary(
-        epoch=epoch_id,
-        transform=str(transform_json),
-        surface=str(surface) if surface is not None else None,
-        labels=str(labels) if labels is not None else None,
-        detections_from="detector" if detected is not None else ("labels" if labels is not None else "none"),
-        images=len(files),
-        images_used=located.images_used,
-        targets=len(targets),
-        by_method={str(k): int(v) for k, v in targets["method"].value_counts().items()},
-        unlocated=tuple(located.unlocated),
-        no_laser_range=tuple(located.no_range),
-        put_aside=put_aside,
-        cached=found.cached,
-        task_runner=dask or "threads",
-        provenance=p.provenance(),
-        detect=None
-        if detected is None
-        else DetectorRun(
-            detected.model, detected.images, detected.detections, detected.skipped, detected.seconds_per_image
-        ),
-        fence=fence,
+    summary = LocaliseSummary.of_flight(
+        located, labels=None if labels is None else str(labels), detect=_detector_run(detected),
+        images=len(files), epoch=epoch_id, transform=str(transform_json),
+        surface=None if surface is None else str(surface), put_aside=put_aside, cached=found.cached,
+        task_runner=dask or "threads", provenance=p.provenance(),
+        fence=_fence(targets, cfg, p, outputs, tables, epoch_id, crs, producer),
         seconds=round(time.perf_counter() - t0, 2),
-    )
+    )  # fmt: skip
     save_summary(outputs, summary)
     return summary

@@ -75,3 +75,25 @@ def test_a_missing_or_foreign_summary_is_named(tmp_path: Path) -> None:
     out.summary.write_text("{not json")
     with pytest.raises(InputFileError, match="not a localise summary"):
         load_summary(out)
+
+
+def test_the_summary_of_a_flight_counts_its_targets_by_method() -> None:
+    import pandas as pd
+
+    from damwatch.localise.targets import LocaliseResult
+
+    located = LocaliseResult(
+        pd.DataFrame({"method": ["laser", "footpoint", "footpoint"]}),
+        [Unlocated("DJI_0999_W.JPG", "image", "no GimbalYawDegree")],
+        images_used=25,
+        no_range=["DJI_0001_W.JPG"],
+    )
+    run = DetectorRun("db6a04234413cdc5", 25, 2)
+    common = {"images": 26, "epoch": "e", "transform": "t.json", "surface": None}
+    by_detector = LocaliseSummary.of_flight(located, labels="detect/labels", detect=run, **common)
+    assert (by_detector.detections_from, by_detector.targets, by_detector.images_used) == ("detector", 3, 25)
+    assert by_detector.by_method == {"footpoint": 2, "laser": 1}
+    assert by_detector.no_laser_range == ("DJI_0001_W.JPG",) and len(by_detector.unlocated) == 1
+    by_labels = LocaliseSummary.of_flight(located, labels="truth/labels", detect=None, **common)
+    assert by_labels.detections_from == "labels"
+    assert LocaliseSummary.of_flight(located, labels=None, detect=None, **common).detections_from == "none"

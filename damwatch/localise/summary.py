@@ -13,7 +13,7 @@ from dataclasses import asdict, dataclass, field
 from typing import Any, Literal
 
 from damwatch.fence.outputs import FenceCounts
-from damwatch.localise.targets import Unlocated
+from damwatch.localise.targets import LocaliseResult, Unlocated
 
 __all__ = ["DetectorRun", "LocaliseSummary"]
 
@@ -108,6 +108,35 @@ class LocaliseSummary:
     detect: DetectorRun | None = None
     fence: FenceCounts | None = None
     seconds: float = 0.0
+
+    @classmethod
+    def of_flight(
+        cls,
+        located: LocaliseResult,
+        *,
+        labels: str | None,
+        detect: DetectorRun | None,
+        images: int,
+        **fields: Any,
+    ) -> LocaliseSummary:
+        """The summary of a flight's targets table (:func:`damwatch.localise.targets.targets_table`)
+        from ``images`` listed, its detections from ``detect`` (it ran) or ``labels``;
+        ``fields``: the other attributes."""
+        methods = located.targets["method"].value_counts()
+        return cls(
+            labels=labels,
+            detect=detect,
+            detections_from="detector"
+            if detect is not None
+            else ("labels" if labels is not None else "none"),
+            images=images,
+            images_used=located.images_used,
+            targets=len(located.targets),
+            by_method={str(k): int(v) for k, v in methods.items()},
+            unlocated=tuple(located.unlocated),
+            no_laser_range=tuple(located.no_range),
+            **fields,
+        )
 
     def to_json(self) -> dict[str, Any]:
         """``localise.json``: these fields (``unlocated`` as objects), the provenance's keys
