@@ -31,9 +31,13 @@ object's folder.
 
 from __future__ import annotations
 
+import json
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
+
+from damwatch.errors import InputFileError
 
 LOG_NAME = "damwatch.log"
 """The full log of a command, in its output folder."""
@@ -56,6 +60,8 @@ __all__ = [
     "ThermalOutputs",
     "TrendOutputs",
     "TruthFiles",
+    "label_path",
+    "load_json_as",
 ]
 
 
@@ -149,7 +155,7 @@ class EpochData:
 
     def label_file(self, image: str) -> Path:
         """The YOLO label file of an RGB image (``DJI_0001_W.JPG`` → ``labels/DJI_0001_W.txt``)."""
-        return self.labels / f"{Path(image).stem}.txt"
+        return label_path(self.labels, image)
 
     def labels_if_any(self) -> Path | None:
         """``labels/`` where it exists, else ``None``."""
@@ -478,6 +484,8 @@ class DetectorModels:
     evaluation = At("evaluation.json")
     pr_curve = At("pr_curve")
     """Base path of the PR curve figure (``.png`` and ``.svg``)."""
+    cache = At(".cache")
+    """Where the fold and training runs are kept by content (resumed after a kill)."""
     log = At(LOG_NAME)
 
 
@@ -538,8 +546,47 @@ class DetectorData:
 
     def label(self, split: str, stem: str) -> Path:
         """One image's label file."""
-        return self.labels(split) / f"{stem}.txt"
+        return label_path(self.labels(split), stem)
 
     def label_caches(self) -> list[Path]:
         """Ultralytics' label caches (``images.cache``, ``labels/*.cache``) left by a training run."""
         return [p for kind in ("images", "labels") for p in (self.path / kind).glob("*.cache") if p.is_file()]
+
+
+T = TypeVar("T")
+
+
+def load_json_as(path: Path, parse: Callable[[Mapping[str, Any]], T], what: str, remedy: str) -> T:
+    """A JSON file read back into its object (a stage's summary, say) by ``parse``.
+
+    Parameters
+    ----------
+    path
+        The file.
+    parse
+        Its ``from_json``: raises ``ValueError``, ``KeyError`` or ``TypeError`` for a
+        document that is not what it reads.
+    what, remedy
+        What the file should hold (``"thermal summary"``) and the command that writes it
+        (``"run `damwatch thermal detect`"``), for the error.
+
+    Raises
+    ------
+    InputFileError
+        The file is missing, not JSON, or not what ``parse`` reads.
+    """
+    try:
+        return parse(json.loads(path.read_text(encoding="utf-8")))
+    except FileNotFoundError:
+        raise InputFileError(path, f"no {what} here: {remedy} first") from None
+    except (OSError, ValueError, KeyError, TypeError) as exc:
+        raise InputFileError(path, f"not a {what} ({exc}): {remedy} again") from None
+
+
+def label_path(labels: Path, image: str | Path) -> Path:
+    """The YOLO label file of ``image`` in the folder ``labels`` (the image's stem, ``.txt``).
+
+    >>> label_path(Path("labels"), "DJI_0001_W.JPG").as_posix()
+    'labels/DJI_0001_W.txt'
+    """
+    return Path(labels) / f"{Path(image).stem}.txt"

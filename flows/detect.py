@@ -149,7 +149,7 @@ def kfold_flow(
     """
     p = params or Params()
     models = DetectorModels(out)
-    cache = cache_root or out / ".cache"
+    cache = cache_root or models.cache
     dataset = read_dataset(data)
     keys = image_keys([i.image for i in dataset.items], data)
     k, seed = p.detect.kfold.k, p.detect.kfold.seed
@@ -195,7 +195,7 @@ def train_flow(
     """
     p = params or Params()
     models = DetectorModels(out)
-    cache = cache_root or out / ".cache"
+    cache = cache_root or models.cache
     res = train_task(
         list(data),
         None,
@@ -248,7 +248,7 @@ def ablation_flow(
     from damwatch.detect.weights import load_model
 
     p = params or Params()
-    cache = cache_root or out.parent / ".cache"
+    cache = cache_root or DetectorModels(out.parent).cache
     test_set = read_dataset(test)
     n_train = len(read_dataset(data).items)
     rows = []

@@ -27,7 +27,7 @@ from prefect import flow, unmapped
 
 from damwatch import store
 from damwatch.damconfig import DamConfig, load_dam_config
-from damwatch.dataset import EpochData, LocaliseOutputs
+from damwatch.dataset import EpochData, LocaliseOutputs, label_path
 from damwatch.detect.summary import DetectSummary
 from damwatch.fence.outputs import FenceCounts, save_fence
 from damwatch.ingest.dji import list_dji_images
@@ -66,7 +66,7 @@ def _label_file(labels: Path | None, image: Path) -> Path | None:
     """The image's label file in ``labels``, where there is one."""
     if labels is None:
         return None
-    label = labels / f"{image.stem}.txt"
+    label = label_path(labels, image)
     return label if label.is_file() else None
 
 

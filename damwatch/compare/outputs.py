@@ -5,12 +5,12 @@ written by the comparison itself (:mod:`tasks.compare`)."""
 
 from __future__ import annotations
 
-import json
+from collections.abc import Mapping
+from typing import Any
 
 from damwatch.atomic import write_json_atomic
 from damwatch.compare.summary import ChangeSummary, CompareSummary
-from damwatch.dataset import CompareOutputs
-from damwatch.errors import InputFileError
+from damwatch.dataset import CompareOutputs, load_json_as
 
 __all__ = ["load_summary", "save_summary"]
 
@@ -29,11 +29,8 @@ def load_summary(out: CompareOutputs) -> CompareSummary | ChangeSummary:
     InputFileError
         The file is missing, not JSON, or neither.
     """
-    path = out.summary
-    try:
-        doc = json.loads(path.read_text(encoding="utf-8"))
-        return ChangeSummary.from_json(doc) if "epochs" in doc else CompareSummary.from_json(doc)
-    except FileNotFoundError:
-        raise InputFileError(path, "no comparison here: run `damwatch compare` first") from None
-    except (OSError, ValueError, KeyError, TypeError) as exc:
-        raise InputFileError(path, f"not a comparison ({exc}): run `damwatch compare` again") from None
+    return load_json_as(out.summary, _comparison, "comparison", "run `damwatch compare`")
+
+
+def _comparison(doc: Mapping[str, Any]) -> CompareSummary | ChangeSummary:
+    return ChangeSummary.from_json(doc) if "epochs" in doc else CompareSummary.from_json(doc)

@@ -28,6 +28,7 @@ from numpy.typing import NDArray
 from torch import Tensor
 
 from damwatch.atomic import write_json_atomic
+from damwatch.dataset import label_path
 from damwatch.detect.boxes import xywh2xyxy
 from damwatch.detect.letterbox import letterbox
 from damwatch.errors import ConfigError, InputFileError
@@ -159,7 +160,7 @@ def read_split(folder: str | Path, split: str) -> YoloSplit:
     items, skipped = [], []
     for image in sorted(p for p in images_dir.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES):
         try:
-            boxes = read_labels(labels_dir / f"{image.stem}.txt", names)
+            boxes = read_labels(label_path(labels_dir, image), names)
         except InputFileError as exc:
             skipped.append((image, str(exc)))
             continue

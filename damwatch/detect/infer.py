@@ -14,6 +14,7 @@ from pathlib import Path
 import torch
 from torch import Tensor
 
+from damwatch.dataset import label_path
 from damwatch.detect.data import IMAGE_SUFFIXES, load_image
 from damwatch.detect.letterbox import letterbox
 from damwatch.detect.output import write_yolo_predictions
@@ -121,7 +122,7 @@ def predict_folder(
                 full_frame=full_frame,
             )
         _, h, w = image.shape
-        write_yolo_predictions(Path(labels_dir) / f"{path.stem}.txt", dets, w, h)
+        write_yolo_predictions(label_path(Path(labels_dir), path), dets, w, h)
         out.detections[path.name] = dets
         out.sizes[path.name] = (w, h)
         if on_image is not None:

@@ -4,7 +4,6 @@ file with scores per image), ``detections.parquet`` (the ``detections`` table's 
 
 from __future__ import annotations
 
-import json
 from collections.abc import Mapping
 from pathlib import Path
 
@@ -12,11 +11,10 @@ import pandas as pd
 from torch import Tensor
 
 from damwatch.atomic import atomic_file, write_json_atomic
-from damwatch.dataset import DetectOutputs
+from damwatch.dataset import DetectOutputs, label_path, load_json_as
 from damwatch.detect.output import detections_frame, write_yolo_predictions
 from damwatch.detect.summary import DetectSummary
 from damwatch.detect.weights import model_hash, read_sidecar
-from damwatch.errors import InputFileError
 
 __all__ = ["load_summary", "save_detections", "save_labels", "save_summary"]
 
@@ -32,7 +30,7 @@ def save_labels(
         Image file name → ``(n, 6)`` detections in its pixels, and its ``(width, height)``.
     """
     for name, d in detections.items():
-        write_yolo_predictions(out.labels / f"{Path(name).stem}.txt", d, *sizes[name])
+        write_yolo_predictions(label_path(out.labels, name), d, *sizes[name])
 
 
 def save_detections(
@@ -66,12 +64,6 @@ def load_summary(out: DetectOutputs) -> DetectSummary:
     InputFileError
         The file is missing, not JSON, or not a detection summary.
     """
-    path = out.summary
-    try:
-        return DetectSummary.from_json(json.loads(path.read_text(encoding="utf-8")))
-    except FileNotFoundError:
-        raise InputFileError(path, "no detection summary here: run `damwatch detect predict` first") from None
-    except (OSError, ValueError, KeyError, TypeError) as exc:
-        raise InputFileError(
-            path, f"not a detection summary ({exc}): run `damwatch detect predict` again"
-        ) from None
+    return load_json_as(
+        out.summary, DetectSummary.from_json, "detection summary", "run `damwatch detect predict`"
+    )

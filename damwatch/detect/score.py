@@ -19,6 +19,7 @@ import numpy as np
 import pandas as pd
 import torch
 
+from damwatch.dataset import label_path
 from damwatch.detect.boxes import box_iou
 from damwatch.localise.detections import read_yolo_labels
 
@@ -80,7 +81,7 @@ def match_flight(
     n_det = 0
     by_image = dict(tuple(truth.groupby("image"))) if len(truth) else {}
     for image, (width, height) in sorted(sizes.items()):
-        path = labels / f"{Path(image).stem}.txt"
+        path = label_path(labels, image)
         dets = read_yolo_labels(path, width, height) if path.is_file() else []
         n_det += len(dets)
         boxes = by_image.get(image)

@@ -17,6 +17,7 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
+from damwatch.dataset import label_path
 from damwatch.errors import InputFileError
 
 __all__ = ["CLASS_NAMES", "Detection", "read_yolo_folder", "read_yolo_labels", "read_yolo_rows"]
@@ -169,7 +170,7 @@ def read_yolo_folder(
     detections: dict[str, list[Detection]] = {}
     skipped: dict[str, str] = {}
     for name, (width, height) in sorted(images.items()):
-        label = root / f"{Path(name).stem}.txt"
+        label = label_path(root, name)
         if not label.is_file():
             detections[name] = []
             continue

@@ -5,13 +5,10 @@ the dam's local frame, with their error ellipses) and ``localise.json`` (the run
 
 from __future__ import annotations
 
-import json
-
 import pandas as pd
 
 from damwatch.atomic import write_json_atomic
-from damwatch.dataset import LocaliseOutputs
-from damwatch.errors import InputFileError
+from damwatch.dataset import LocaliseOutputs, load_json_as
 from damwatch.fence.geojson import points_geojson, write_geojson
 from damwatch.localise.summary import LocaliseSummary
 
@@ -53,11 +50,4 @@ def load_summary(out: LocaliseOutputs) -> LocaliseSummary:
     InputFileError
         The file is missing, not JSON, or not a localise summary.
     """
-    path = out.summary
-    try:
-        doc = json.loads(path.read_text(encoding="utf-8"))
-        return LocaliseSummary.from_json(doc)
-    except FileNotFoundError:
-        raise InputFileError(path, "no localise summary here: run `damwatch localise` first") from None
-    except (OSError, ValueError, KeyError, TypeError) as exc:
-        raise InputFileError(path, f"not a localise summary ({exc}): run `damwatch localise` again") from None
+    return load_json_as(out.summary, LocaliseSummary.from_json, "localise summary", "run `damwatch localise`")

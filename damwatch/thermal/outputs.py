@@ -5,13 +5,10 @@
 
 from __future__ import annotations
 
-import json
-
 import pandas as pd
 
 from damwatch.atomic import write_json_atomic
-from damwatch.dataset import ThermalOutputs
-from damwatch.errors import InputFileError
+from damwatch.dataset import ThermalOutputs, load_json_as
 from damwatch.fence.geojson import plain_json, write_geojson
 from damwatch.thermal.fuse import (
     ANOMALY_COLUMNS,
@@ -52,12 +49,6 @@ def load_summary(out: ThermalOutputs) -> ThermalSummary:
     InputFileError
         The file is missing, not JSON, or not a thermal summary.
     """
-    path = out.summary
-    try:
-        return ThermalSummary.from_json(json.loads(path.read_text(encoding="utf-8")))
-    except FileNotFoundError:
-        raise InputFileError(path, "no thermal summary here: run `damwatch thermal detect` first") from None
-    except (OSError, ValueError, KeyError, TypeError) as exc:
-        raise InputFileError(
-            path, f"not a thermal summary ({exc}): run `damwatch thermal detect` again"
-        ) from None
+    return load_json_as(
+        out.summary, ThermalSummary.from_json, "thermal summary", "run `damwatch thermal detect`"
+    )
