@@ -132,6 +132,26 @@ def detect_flight(images: list[Path], labels: Path, weights: Path, params: Param
     return seconds
 
 
+def _false_kind(box: np.ndarray, alike: dict[str, np.ndarray], people: np.ndarray) -> str:
+    """What a detection matched to nobody covers, the first of: a GCP board's centre, a
+    distractor's, a person (its centre in a true box, 2 px margin: a box too loose or a
+    second box on one person), the ground beside a person (its centre within one
+    person-height of a true box), or ``elsewhere``."""
+    one = box.reshape(1, 4)
+    if covering(one, alike["boards"]).any():
+        return "gcp_boards"
+    if covering(one, alike["distractors"]).any():
+        return "distractors"
+    centre = ((box[:2] + box[2:]) / 2).reshape(1, 2)
+    if len(people) and covering(people, centre).any():
+        return "on_a_person"
+    if len(people):
+        gap = np.maximum(np.maximum(people[:, :2] - centre, centre - people[:, 2:]), 0.0)
+        if (np.hypot(gap[:, 0], gap[:, 1]) <= people[:, 3] - people[:, 1]).any():
+            return "beside_a_person"
+    return "elsewhere"
+
+
 def score_flight(
     labels: Path,
     truth: pd.DataFrame,
@@ -140,8 +160,9 @@ def score_flight(
 ) -> dict[str, Any]:
     """Recall, precision and the false detections of one flight's label files."""
     m = match_flight(labels, truth, sizes)
-    on = {"gcp_boards": 0, "distractors": 0, "elsewhere": 0}
+    on = {"gcp_boards": 0, "distractors": 0, "on_a_person": 0, "beside_a_person": 0, "elsewhere": 0}
     centre_in_person = 0
+    unmatched: list[dict[str, Any]] = []
     by_image = dict(tuple(truth.groupby("image"))) if len(truth) else {}
     for image, (w, h) in sizes.items():
         path = labels / f"{Path(image).stem}.txt"
@@ -158,11 +179,15 @@ def score_flight(
         if not free.any():
             continue
         a = alike.get(image, {"boards": np.zeros((0, 2)), "distractors": np.zeros((0, 2))})
-        board = covering(boxes[free], a["boards"]).any(axis=1)
-        distractor = covering(boxes[free], a["distractors"]).any(axis=1) & ~board
-        on["gcp_boards"] += int(board.sum())
-        on["distractors"] += int(distractor.sum())
-        on["elsewhere"] += int((~board & ~distractor).sum())
+        people = (
+            gt[["x_min", "y_min", "x_max", "y_max"]].to_numpy(float) if gt is not None else np.zeros((0, 4))
+        )
+        kind = np.array([_false_kind(b, a, people) for b in boxes[free]])
+        for k in on:
+            on[k] += int((kind == k).sum())
+        for b, k, d in zip(boxes[free], kind, np.array(dets, dtype=object)[free], strict=True):
+            unmatched.append({"image": image, "box_px": [round(float(v), 1) for v in b], "on": str(k),
+                              "score": None if d.score is None else round(float(d.score), 3)})  # fmt: skip
     n, b = m.detections, m.boxes
     tall = b[b["height_px"] >= 8]
     return {
@@ -176,6 +201,7 @@ def score_flight(
         "precision_centre": centre_in_person / n if n else None,
         "by_height": recall_by_size(b, HEIGHT_BANDS_PX, "height_px"),
         "false_detections_on": on,
+        "false_detections": unmatched,
         "gcp_board_sightings": int(sum(len(alike[n]["boards"]) for n in sizes if n in alike)),
     }
 
@@ -205,6 +231,37 @@ def by_camera(
     return out
 
 
+def false_detection_sheet(rows: list[dict[str, Any]], images: Path, stem: Path, most: int = 40) -> None:
+    """A figure of the false detections' surroundings (three box sizes around each, the box
+    drawn), titled with what they cover and their score; ``stem.png``."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    shown = rows[:most]
+    if not shown:
+        return
+    cols = 8
+    fig, axes = plt.subplots(-(-len(shown) // cols), cols, figsize=(2 * cols, 2.2 * -(-len(shown) // cols)))
+    for ax in np.ravel(axes):
+        ax.axis("off")
+    for ax, r in zip(np.ravel(axes), shown, strict=False):
+        frame = load_image(images / r["image"]).permute(1, 2, 0).numpy()
+        x0, y0, x1, y1 = r["box_px"]
+        half = 1.5 * max(x1 - x0, y1 - y0, 8.0)
+        cx, cy = (x0 + x1) / 2, (y0 + y1) / 2
+        u0, v0 = int(max(cx - half, 0)), int(max(cy - half, 0))
+        crop = frame[v0 : int(cy + half), u0 : int(cx + half)]
+        ax.imshow(crop if crop.dtype == np.uint8 else np.clip(crop, 0, 1))
+        ax.add_patch(plt.Rectangle((x0 - u0, y0 - v0), x1 - x0, y1 - y0, fill=False, ec="red", lw=1))
+        ax.set_title(f"{r['image'][:8]} {r['on'].replace('_', ' ')} {r['score']}", fontsize=7)
+    fig.tight_layout()
+    stem.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(stem.with_suffix(".png"), dpi=110)
+    plt.close(fig)
+
+
 def main() -> None:
     from damwatch.ingest.cameras import read_cameras
 
@@ -216,6 +273,8 @@ def main() -> None:
     ap.add_argument("--weights", type=Path, default=None)
     ap.add_argument("--external", action="append", default=[], help="NAME=ROOT of another detector's labels")
     ap.add_argument("--threads", type=int, default=os.cpu_count() or 1)
+    ap.add_argument("--reuse-labels", action="store_true", help="score the label files of an earlier run")
+    ap.add_argument("--sheet", type=Path, default=None, help="base path of a figure of the false detections")
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
     params = load_params(args.params)
@@ -235,8 +294,12 @@ def main() -> None:
         truth = truth[truth["epoch"] == epoch.id]
         alike = look_alikes(synth)
         labels = twin.path / "damwatch-labels"
-        seconds = dict(
-            zip((p.name for p in images), detect_flight(images, labels, weights, params), strict=True)
+        seconds = (
+            None
+            if args.reuse_labels and labels.is_dir()
+            else dict(
+                zip((p.name for p in images), detect_flight(images, labels, weights, params), strict=True)
+            )
         )
         camera = {r.path.name: "zoom" if r.meta.image_source == "ZoomCamera" else "wide" for r in records}
         row: dict[str, Any] = {
@@ -255,15 +318,24 @@ def main() -> None:
                 "seconds_per_frame": timing.get("seconds_per_frame")
             }
         flights.append(row)
+        if args.sheet is not None:
+            rows = [r for r in row["damwatch"]["false_detections"] if r["on"] != "on_a_person"]
+            false_detection_sheet(
+                rows, epoch.images(), args.sheet.with_name(f"{args.sheet.stem}_{twin.path.name}")
+            )
         for cam in ("wide", "zoom"):
             if cam in row["damwatch"]:
                 ours = row["damwatch"][cam]
+                rate = (
+                    f"{ours['seconds_per_frame']:.2f} s/frame"
+                    if "seconds_per_frame" in ours
+                    else "labels reused"
+                )
                 print(
                     spec,
                     cam,
                     f"{row['frames'][cam]} frames: recall {ours['recall_iou50']}, precision "
-                    f"{ours['precision_iou50']}, false on {ours['false_detections_on']}, "
-                    f"{ours['seconds_per_frame']:.2f} s/frame",
+                    f"{ours['precision_iou50']}, false on {ours['false_detections_on']}, {rate}",
                     flush=True,
                 )
     side = read_sidecar(weights)
