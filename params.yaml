@@ -435,9 +435,14 @@ detect:                     # the pedestrian detector (issue 12): model and trai
     # working folder, then from damwatch's own folder (the shipped
     # data/models/detector.safetensors).
     weights: data/models/detector.safetensors
-    conf_thres: 0.25        # Score threshold, NMS IoU and the most detections an image keeps.
+    conf_thres: 0.25        # Score threshold, NMS IoU and the most detections, per tile (or image).
     iou_thres: 0.7
     max_det: 300
+    # Score a detection needs to be reported, after the tiles are merged: the shipped model's
+    # operating point, its score of best F1 on the held-out validation set (0.375, damwatch detect
+    # evaluate --data data/detector/val); a model trained anew should have its own chosen the same
+    # way.
+    min_score: 0.37
     # Cut full frames into overlapping tiles of tile px (tiny people stay as many pixels as the
     # model was trained on); false: the whole image letterboxed to the model's input size.
     sliced: true

@@ -126,6 +126,7 @@ def detect_flight(images: list[Path], labels: Path, weights: Path, params: Param
                 tile=pp.tile or imgsz,
                 overlap_ratio=pp.overlap,
                 full_frame=pp.full_frame,
+                min_score=pp.min_score,
             )
         seconds.append(time.perf_counter() - t0)
         write_yolo_predictions(labels / f"{path.stem}.txt", dets, frame.shape[2], frame.shape[1])
@@ -311,15 +312,23 @@ def main() -> None:
         }
         for name, root in external.items():
             folder = Path(root) / spec.replace(":", "-")
+            if not (folder / "labels").is_dir():
+                print(f"{spec}: no {name} labels in {folder}", flush=True)
+                continue
             timing = (
                 json.loads((folder / "timing.json").read_text()) if (folder / "timing.json").is_file() else {}
             )
             row[name] = by_camera(folder / "labels", truth, sizes, alike, camera, None) | {
                 "seconds_per_frame": timing.get("seconds_per_frame")
             }
+        false = row["damwatch"].pop("false_detections")  # drawn, not listed
+        for part in (row["damwatch"], *(row[name] for name in external if name in row)):
+            part.pop("false_detections", None)
+            for cam in ("wide", "zoom"):
+                part.get(cam, {}).pop("false_detections", None)
         flights.append(row)
         if args.sheet is not None:
-            rows = [r for r in row["damwatch"]["false_detections"] if r["on"] != "on_a_person"]
+            rows = [r for r in false if r["on"] != "on_a_person"]
             false_detection_sheet(
                 rows, epoch.images(), args.sheet.with_name(f"{args.sheet.stem}_{twin.path.name}")
             )

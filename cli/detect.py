@@ -224,6 +224,7 @@ def detect_predict(
             tile=p.tile or imgsz,
             overlap_ratio=p.overlap,
             full_frame=p.full_frame,
+            min_score=p.min_score,
         )
     seconds = time.perf_counter() - t0
     rows = save_detections(outputs, done.detections, done.sizes, path)

@@ -976,7 +976,13 @@ class PredictParams(_Section):
         looked up from the working folder, then from damwatch's own folder (the shipped
         ``data/models/detector.safetensors``).
     conf_thres, iou_thres, max_det
-        Score threshold, NMS IoU and the most detections an image keeps.
+        Score threshold, NMS IoU and the most detections, per tile (or image).
+    min_score
+        Score a detection needs to be reported, after the tiles are merged: the shipped
+        model's operating point, its score of best F1 on the held-out validation set
+        (0.375, ``damwatch detect evaluate --data data/detector/val``); a model trained
+        anew should have its own chosen the same way. Below ``conf_thres`` it changes
+        nothing.
     sliced
         Cut full frames into overlapping tiles of ``tile`` px (tiny people stay as many
         pixels as the model was trained on); ``false``: the whole image letterboxed to the
@@ -1007,6 +1013,7 @@ class PredictParams(_Section):
     conf_thres: float = Field(0.25, ge=0.0, le=1.0)
     iou_thres: float = Field(0.7, gt=0.0, le=1.0)
     max_det: int = Field(300, ge=1, le=10000)
+    min_score: float = Field(0.37, ge=0.0, le=1.0)
     sliced: bool = True
     tile: int | None = Field(None, ge=32, le=4096)
     overlap: float = Field(0.2, ge=0.0, lt=1.0)

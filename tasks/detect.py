@@ -85,6 +85,7 @@ def detect_task(
             overlap_ratio=params.overlap,
             full_frame=params.full_frame,
             search=search,
+            min_score=params.min_score,
         )
     _, h, w = frame.shape
     return {"image": image.name, "width": w, "height": h, "detections": dets.double().tolist()}

@@ -136,7 +136,11 @@ def test_dvc_repro(tmp_path: Path) -> None:
     changed = _run([dvc, "repro"], tmp_path, env)
     assert "Running stage 'transform'" in changed and "Running stage 'synth'" not in changed
     assert "Running stage 'train'" not in changed
-    params.write_text(params.read_text().replace("conf_thres: 0.25", "conf_thres: 0.3"))
+    from damwatch.params import Params
+
+    shipped = f"conf_thres: {Params().detect.predict.conf_thres}"
+    assert shipped in params.read_text()
+    params.write_text(params.read_text().replace(shipped, "conf_thres: 0.3"))
     assert "Running stage" not in _run([dvc, "repro"], tmp_path, env)  # inference knobs retrain nothing
 
 

@@ -134,7 +134,8 @@ def test_the_same_tables_from_threads_and_from_a_two_worker_dask_cluster(
         cv2.imwrite(str(images / jpg.name), cv2.imread(str(jpg))[:128, :192])
     (images / "broken.jpg").write_bytes(b"\xff\xd8 not a JPEG")
     weights = random_weights(tmp_path / "w.safetensors", imgsz=64)
-    params = Params(detect=DetectParams(predict={"conf_thres": 0.01, "weights": str(weights)}))  # type: ignore[arg-type]
+    predict = {"conf_thres": 0.01, "min_score": 0.0, "weights": str(weights)}
+    params = Params(detect=DetectParams(predict=predict))  # type: ignore[arg-type]
     runs = {}
     for runner in (None, "local"):
         out = tmp_path / f"out-{runner}"
@@ -161,8 +162,13 @@ def test_frames_too_coarse_for_people_are_named_not_searched(tiny_twin: Path, tm
     flight = DamData(tiny_twin).epoch(DamData(tiny_twin).epoch_ids()[0])
     weights = random_weights(tmp_path / "w.safetensors", imgsz=64)
     params = Params(detect=DetectParams(predict={"conf_thres": 0.5, "weights": str(weights)}))  # type: ignore[arg-type]
-    res = detect_flow(flight.images(), tmp_path / "out", params, dam="d", epoch="e")
     wide = sorted(p.name for p in flight.images().glob("*_W.JPG"))
+    stale = (
+        tmp_path / "out" / "labels" / f"{Path(wide[0]).stem}.txt"
+    )  # an earlier pass's, at another GSD rule
+    stale.parent.mkdir(parents=True)
+    stale.write_text("0 0.5 0.5 0.01 0.02 0.9\n")
+    res = detect_flow(flight.images(), tmp_path / "out", params, dam="d", epoch="e")
     zoom = sorted(p.name for p in flight.images().glob("*_Z.JPG"))
     assert sorted(res.too_coarse) == wide and res.images == len(zoom) == 8
     assert min(res.too_coarse.values()) > 0.07 and max(res.too_coarse.values()) < 0.4

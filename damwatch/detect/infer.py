@@ -17,7 +17,7 @@ from torch import Tensor
 from damwatch.dataset import label_path
 from damwatch.detect.data import IMAGE_SUFFIXES, load_image
 from damwatch.detect.letterbox import letterbox
-from damwatch.detect.output import write_yolo_predictions
+from damwatch.detect.output import clear_labels, write_yolo_predictions
 from damwatch.detect.sliced import Predictor, sliced_predict
 from damwatch.errors import InputFileError
 from damwatch.progress import advance
@@ -52,12 +52,14 @@ def predict_image(
     overlap_ratio: float = 0.2,
     full_frame: bool = True,
     search: Sequence[bool] | None = None,
+    min_score: float = 0.0,
 ) -> Tensor:
     """Detections ``(n, 6)`` in the pixels of ``image (3, H, W)``: letterboxed to ``imgsz``
     (``sliced=False``) or in ``tile`` px tiles (those ``search`` flags, if given),
-    optionally with a full-frame pass."""
+    optionally with a full-frame pass; those scoring at least ``min_score`` once the tiles
+    are merged (``detect.predict.min_score``)."""
     if sliced:
-        return sliced_predict(
+        dets = sliced_predict(
             image,
             predictor,
             tile=tile,
@@ -66,13 +68,14 @@ def predict_image(
             full_frame_size=imgsz,
             search=search,
         )
-    boxed, lb = letterbox(image, (imgsz, imgsz))
-    dets = predictor(boxed[None])[0].clone()
-    dets[:, :4] = lb.to_image(dets[:, :4])
-    _, h, w = image.shape
-    dets[:, [0, 2]] = dets[:, [0, 2]].clamp(0, w)
-    dets[:, [1, 3]] = dets[:, [1, 3]].clamp(0, h)
-    return dets
+    else:
+        boxed, lb = letterbox(image, (imgsz, imgsz))
+        dets = predictor(boxed[None])[0].clone()
+        dets[:, :4] = lb.to_image(dets[:, :4])
+        _, h, w = image.shape
+        dets[:, [0, 2]] = dets[:, [0, 2]].clamp(0, w)
+        dets[:, [1, 3]] = dets[:, [1, 3]].clamp(0, h)
+    return dets[dets[:, 4] >= min_score] if min_score > 0 else dets
 
 
 def predict_folder(
@@ -85,6 +88,7 @@ def predict_folder(
     tile: int = 640,
     overlap_ratio: float = 0.2,
     full_frame: bool = True,
+    min_score: float = 0.0,
     on_image: Callable[[str], None] | None = None,
 ) -> FolderPrediction:
     """Detect in every image of ``images_dir`` (sorted by name) and write the label files.
@@ -103,6 +107,7 @@ def predict_folder(
     if not src.is_dir():
         raise InputFileError(src, "no such folder of images")
     out = FolderPrediction()
+    clear_labels(Path(labels_dir))
     paths = sorted(p for p in src.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES)
     for k, path in enumerate(paths):
         advance("detect", k, len(paths))
@@ -120,6 +125,7 @@ def predict_folder(
                 tile=tile,
                 overlap_ratio=overlap_ratio,
                 full_frame=full_frame,
+                min_score=min_score,
             )
         _, h, w = image.shape
         write_yolo_predictions(label_path(Path(labels_dir), path), dets, w, h)

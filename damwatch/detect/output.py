@@ -19,7 +19,13 @@ from torch import Tensor
 from damwatch.atomic import atomic_file
 from damwatch.store import TABLES
 
-__all__ = ["DETECTION_COLUMNS", "detections_frame", "format_yolo_lines", "write_yolo_predictions"]
+__all__ = [
+    "DETECTION_COLUMNS",
+    "clear_labels",
+    "detections_frame",
+    "format_yolo_lines",
+    "write_yolo_predictions",
+]
 
 DETECTION_COLUMNS = tuple(f.name for f in TABLES["detections"].fields)
 """The ``detections`` table's own columns, in order (its schema in :mod:`damwatch.store`)."""
@@ -39,6 +45,14 @@ def format_yolo_lines(dets: Tensor, width: int, height: int) -> list[str]:
         w, h = (x1 - x0) / width, (y1 - y0) / height
         lines.append(f"{int(cls)} {cx:.6f} {cy:.6f} {w:.6f} {h:.6f} {score:.6f}")
     return lines
+
+
+def clear_labels(folder: Path) -> None:
+    """Remove the YOLO label files (``*.txt``) a detection pass left in ``folder``, before
+    another pass writes its own there."""
+    if folder.is_dir():
+        for old in folder.glob("*.txt"):
+            old.unlink()
 
 
 def write_yolo_predictions(path: str | Path, dets: Tensor, width: int, height: int) -> None:

@@ -12,7 +12,7 @@ from torch import Tensor
 
 from damwatch.atomic import atomic_file, write_json_atomic
 from damwatch.dataset import DetectOutputs, label_path, load_json_as
-from damwatch.detect.output import detections_frame, write_yolo_predictions
+from damwatch.detect.output import clear_labels, detections_frame, write_yolo_predictions
 from damwatch.detect.summary import DetectSummary
 from damwatch.detect.weights import model_hash, read_sidecar
 
@@ -22,13 +22,16 @@ __all__ = ["load_summary", "save_detections", "save_labels", "save_summary"]
 def save_labels(
     out: DetectOutputs, detections: Mapping[str, Tensor], sizes: Mapping[str, tuple[int, int]]
 ) -> None:
-    """One YOLO label file with scores per image under ``out.labels``.
+    """One YOLO label file with scores per image under ``out.labels``, in place of every
+    label file an earlier pass left there (a frame not searched this time, too coarse or
+    unreadable, must not keep an old pass's people for ``localise`` to locate).
 
     Parameters
     ----------
     detections, sizes
         Image file name → ``(n, 6)`` detections in its pixels, and its ``(width, height)``.
     """
+    clear_labels(out.labels)
     for name, d in detections.items():
         write_yolo_predictions(label_path(out.labels, name), d, *sizes[name])
 
