@@ -79,6 +79,7 @@ stages:
       - damwatch/detect
       - damwatch/__init__.py
       - damwatch/atomic.py
+      - damwatch/dataset.py
       - damwatch/errors.py
       - damwatch/localise/__init__.py
       - damwatch/localise/detections.py
@@ -131,6 +132,7 @@ stages:
       - damwatch/detect
       - damwatch/__init__.py
       - damwatch/atomic.py
+      - damwatch/dataset.py
       - damwatch/errors.py
       - damwatch/localise/__init__.py
       - damwatch/localise/detections.py
@@ -162,6 +164,7 @@ stages:
       - damwatch/detect
       - damwatch/__init__.py
       - damwatch/atomic.py
+      - damwatch/dataset.py
       - damwatch/errors.py
       - damwatch/localise/__init__.py
       - damwatch/localise/detections.py
