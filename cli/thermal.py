@@ -87,8 +87,6 @@ def trend(
     log = TrendOutputs(out).log
     with long_run(log, verbose):
         res = seepage_trend(dam, tables, out, params)
-    classes = ", ".join(f"{n} {c}" for c, n in res["last_epoch_classes"].items() if n)
-    typer.echo(
-        f"{res['tracks']} anomalies over {len(res['epochs'])} epochs; last epoch: {classes or 'none'} → {out}"
-    )
+    for line in res.summary_lines():
+        typer.echo(f"{line} → {out}")
     typer.echo(f"full log → {log}")

@@ -34,6 +34,7 @@ from damwatch.synth.truth import read_true_cameras
 from damwatch.synth.twin import write_twin
 from damwatch.transform.accuracy import accuracy_by_height, volume_points
 from damwatch.transform.io import read_transform
+from damwatch.trend.outputs import load_summary as load_trend_summary
 from flows.inspect import inspect_flow
 from tasks.caching import code_hash
 
@@ -113,11 +114,8 @@ def run_demo(out: DemoOutputs, params: Params) -> list[str]:
     if run.sfm.transform.is_file():
         lines += ["", *_stage_lines(out, run, inspection, params)]
     if dam.trend.summary.is_file():
-        trend = json.loads(dam.trend.summary.read_text(encoding="utf-8"))
-        classes = ", ".join(f"{n} {c}" for c, n in trend["last_epoch_classes"].items() if n) or "none"
-        lines.append(
-            f"seepage trend over {len(trend['epochs'])} flights: {trend['tracks']} anomalies; last: {classes}"
-        )
+        t = load_trend_summary(dam.trend)
+        lines.append(f"seepage trend over {len(t.epochs)} flights: {t.tracks} anomalies; last: {t.classes()}")
     warning = (reg.get("prior_check") or {}).get("warning")
     if warning:
         lines += ["", f"warning: {warning}"]

@@ -24,11 +24,9 @@ from typing import Any
 from prefect import flow, unmapped
 
 from damwatch import store
-from damwatch.atomic import write_json_atomic
 from damwatch.damconfig import DamConfig, load_dam_config
 from damwatch.dataset import EpochData, ThermalOutputs, TrendOutputs
 from damwatch.errors import ConfigError
-from damwatch.fence.geojson import plain_json
 from damwatch.ingest.dji import list_dji_images
 from damwatch.params import IngestParams, LocaliseParams, Params, ThermalParams
 from damwatch.thermal.fuse import ImageSeepage, fuse_flight
@@ -37,6 +35,9 @@ from damwatch.thermal.place import Zones
 from damwatch.thermal.read import dji_sdk_in_use, list_thermal_images
 from damwatch.thermal.summary import ThermalSummary
 from damwatch.transform.io import read_transform
+from damwatch.trend.outputs import save_summary as save_trend_summary
+from damwatch.trend.outputs import save_trend
+from damwatch.trend.summary import TrendSummary
 from flows.runners import Gathered, gather, task_runner
 from tasks.localise import save_table_task
 from tasks.surface import surface_model
@@ -153,7 +154,7 @@ def _surface_of(flight: EpochData, surface: Path | None) -> Path:
 
 
 @flow(name="seepage-trend", persist_result=False)
-def seepage_trend(dam_config: Path, tables: Path, out: Path, params: Params | None = None) -> dict[str, Any]:
+def seepage_trend(dam_config: Path, tables: Path, out: Path, params: Params | None = None) -> TrendSummary:
     """Read every epoch's ``seepage`` table of the dam; write the trend table, summary and plots.
 
     Parameters
@@ -180,12 +181,12 @@ def seepage_trend(dam_config: Path, tables: Path, out: Path, params: Params | No
             "run `damwatch thermal detect` on its epochs first"
         )
     outputs = TrendOutputs(out)
-    out.mkdir(parents=True, exist_ok=True)
     trend = trend_of(rows, p.trend)
-    trend.table.to_csv(outputs.trend_csv, index=False)
-    trend.anomalies.to_csv(outputs.anomalies_csv, index=False)
+    save_trend(outputs, trend)
     figures = plot_trend(trend, cfg, outputs)
-    summary = {"damwatch_trend": 1, "dam": cfg.name} | trend.summary | {"figures": [str(f) for f in figures]}
-    summary["seconds"] = round(time.perf_counter() - t0, 2)
-    write_json_atomic(plain_json(summary | p.provenance()), outputs.summary)
-    return summary | {"out": out}
+    summary = TrendSummary.of_trend(
+        trend, dam=cfg.name, figures=[str(f) for f in figures], provenance=p.provenance(),
+        seconds=round(time.perf_counter() - t0, 2),
+    )  # fmt: skip
+    save_trend_summary(outputs, summary)
+    return summary

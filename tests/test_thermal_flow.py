@@ -18,6 +18,7 @@ from damwatch import store
 from damwatch.dataset import DamData, ThermalOutputs, TrendOutputs
 from damwatch.params import Params
 from damwatch.thermal.outputs import load_summary
+from damwatch.trend.outputs import load_summary as load_trend_summary
 
 pytestmark = pytest.mark.usefixtures("prefect_server")  # the flows and the commands use its server
 
@@ -140,7 +141,7 @@ def test_trend_classifies_grow_appear_vanish(twin: Path, detected: dict[str, Any
     # the growth rate within its stated uncertainty (2σ) of the truth: ×1.3 an epoch, 30 days apart
     g = tracks.set_index("anomaly").loc[grow]
     assert abs(g["growth_per_30d"] - 0.3) <= 2 * g["growth_sigma"]
-    assert res["tracks"] == trend["anomaly"].nunique()
+    assert res.tracks == trend["anomaly"].nunique() and load_trend_summary(TrendOutputs(tmp_path)) == res
     for stem in ("series", "plan"):
         assert out.figure(stem).with_suffix(".png").stat().st_size > 10_000
 
