@@ -7,6 +7,7 @@ never reads YAML itself.
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any, ClassVar, Literal, Self
 
@@ -44,6 +45,7 @@ __all__ = [
     "TrendParams",
     "format_validation_error",
     "load_params",
+    "provenance_in",
     "read_yaml",
 ]
 
@@ -1194,6 +1196,11 @@ class Params(_Section):
     def provenance(self) -> dict[str, Any]:
         """What an output JSON records of the run's settings: the file and every value."""
         return {"params_file": self._source, "params": self.model_dump(mode="json")}
+
+
+def provenance_in(doc: Mapping[str, Any]) -> dict[str, Any]:
+    """The run's settings an output JSON recorded (:meth:`Params.provenance`'s keys), where it did."""
+    return {k: doc[k] for k in ("params_file", "params") if k in doc}
 
 
 def format_validation_error(exc: ValidationError, source: str) -> str:

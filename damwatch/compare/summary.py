@@ -12,6 +12,8 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
+from damwatch.params import provenance_in
+
 __all__ = ["ByRegion", "ChangeSummary", "CompareSummary", "ScanComparison"]
 
 FORMAT = 1
@@ -196,7 +198,7 @@ class CompareSummary:
             regions=tuple(doc["regions"]),
             comparisons=comparisons,
             projection_only=doc.get("projection_only"),
-            provenance={k: doc[k] for k in ("params_file", "params") if k in doc},
+            provenance=provenance_in(doc),
             seconds=float(doc.get("seconds", 0.0)),
         )
 
@@ -300,7 +302,7 @@ class ChangeSummary:
             ply=str(doc["ply"]),
             figures=tuple(doc["figures"]),
             m3c2_gaps=tuple(doc.get("warnings", [])),
-            provenance={k: doc[k] for k in ("params_file", "params") if k in doc},
+            provenance=provenance_in(doc),
             seconds=float(doc.get("seconds", 0.0)),
         )
 

@@ -12,6 +12,8 @@ from collections.abc import Mapping, Sequence
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
+from damwatch.params import provenance_in
+
 __all__ = ["BoardHit", "DetectSummary", "TileCounts"]
 
 FORMAT = 1
@@ -167,7 +169,7 @@ class DetectSummary:
             too_coarse={str(k): float(v) for k, v in (doc.get("too_coarse") or {}).items()},
             on_gcp_boards=None if boards is None else tuple(BoardHit(**b) for b in boards),
             tiles=None if tiles is None else TileCounts(**tiles),
-            provenance={k: doc[k] for k in ("params_file", "params") if k in doc},
+            provenance=provenance_in(doc),
         )
 
     def summary_lines(self) -> list[str]:

@@ -14,6 +14,7 @@ from typing import Any, Literal
 
 from damwatch.fence.outputs import FenceCounts
 from damwatch.localise.targets import LocaliseResult, Unlocated
+from damwatch.params import provenance_in
 
 __all__ = ["DetectorRun", "LocaliseSummary"]
 
@@ -172,7 +173,7 @@ class LocaliseSummary:
             put_aside=dict(doc.get("put_aside") or {}),
             cached=int(doc.get("cached", 0)),
             task_runner=str(doc.get("task_runner", "threads")),
-            provenance={k: doc[k] for k in ("params_file", "params") if k in doc},
+            provenance=provenance_in(doc),
             detect=DetectorRun.from_json(doc["detect"]) if doc.get("detect") else None,
             fence=FenceCounts.from_json(doc["fence"]) if doc.get("fence") else None,
             seconds=float(doc.get("seconds", 0.0)),

@@ -15,6 +15,7 @@ from typing import Any, Literal
 
 import numpy as np
 
+from damwatch.params import provenance_in
 from damwatch.thermal.fuse import FlightSeepage
 
 __all__ = ["ThermalSummary"]
@@ -157,7 +158,7 @@ class ThermalSummary:
             measurement=tuple(doc.get("measurement", [])),
             cached=int(doc.get("cached", 0)),
             task_runner=str(doc.get("task_runner", "threads")),
-            provenance={k: doc[k] for k in ("params_file", "params") if k in doc},
+            provenance=provenance_in(doc),
             seconds=float(doc.get("seconds", 0.0)),
         )
 

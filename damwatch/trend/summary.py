@@ -12,6 +12,7 @@ from collections.abc import Mapping, Sequence
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
+from damwatch.params import provenance_in
 from damwatch.trend.series import Trend
 
 __all__ = ["EpochSeepage", "TrendSummary"]
@@ -102,7 +103,7 @@ class TrendSummary:
             per_epoch=tuple(EpochSeepage(**e) for e in doc["per_epoch"]),
             last_epoch_classes={str(k): int(v) for k, v in doc["last_epoch_classes"].items()},
             figures=tuple(doc.get("figures", [])),
-            provenance={k: doc[k] for k in ("params_file", "params") if k in doc},
+            provenance=provenance_in(doc),
             seconds=float(doc.get("seconds", 0.0)),
         )
 
