@@ -39,7 +39,8 @@ from damwatch.compare.prepare import (
     prepare_cloud,
     region_labels,
 )
-from damwatch.compare.stats import by_region, json_safe, summary
+from damwatch.compare.stats import by_region, summary
+from damwatch.fence.geojson import plain_json
 from damwatch.params import CompareParams
 
 __all__ = [
@@ -175,7 +176,7 @@ class CloudComparison:
             doc["m3c2"] = _m3c2_stats(self.m3c2, self.m3c2_labels)
             doc["warnings"] = coverage_warnings(doc["m3c2"], self.params)
         doc["icp"] = self.icp
-        return json_safe(doc)  # type: ignore[no-any-return]
+        return plain_json(doc)  # type: ignore[no-any-return]
 
     def write_ply(self, path: Path, *, limit_m: float, comment: str = "") -> Path:
         """The compared cloud coloured by signed distance, with ``c2c_m``, ``signed_m`` and ``region``."""
@@ -314,7 +315,7 @@ class EpochChange:
         """The change as JSON: ``m3c2`` overall and per region, the significant ``areas``,
         and ``warnings`` (regions M3C2 leaves mostly without a distance)."""
         stats = _m3c2_stats(self.m3c2, self.labels)
-        return json_safe(  # type: ignore[no-any-return]
+        return plain_json(  # type: ignore[no-any-return]
             {
                 "frame_offset_m": self.frame_offset_m,
                 "preparation": self.preparation,

@@ -17,7 +17,7 @@ With no finite distance every figure is NaN (written as ``null`` in JSON) and
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
@@ -72,16 +72,3 @@ def by_region(
     for k, name in enumerate(names):
         out[name] = summary(distance_m[labels == k])
     return out
-
-
-def json_safe(value: Any) -> Any:
-    """NaN and inf → ``None``, numpy scalars → Python numbers, recursively."""
-    if isinstance(value, Mapping):
-        return {str(k): json_safe(v) for k, v in value.items()}
-    if isinstance(value, list | tuple):
-        return [json_safe(v) for v in value]
-    if isinstance(value, np.generic):
-        value = value.item()
-    if isinstance(value, float) and not math.isfinite(value):
-        return None
-    return value

@@ -62,7 +62,7 @@ def plain_json(value: Any) -> Any:
     >>> plain_json({"a": [np.float64("nan"), np.int64(2)], 3: (1.5,)})
     {'a': [None, 2], '3': [1.5]}
     """
-    if isinstance(value, dict):
+    if isinstance(value, Mapping):
         return {str(k): plain_json(x) for k, x in value.items()}
     if isinstance(value, list | tuple):
         return [plain_json(x) for x in value]
