@@ -20,7 +20,6 @@ RUN = LocaliseSummary(
     transform="sfm/transform.json",
     surface=None,
     labels="detect/labels",
-    detections_from="detector",
     images=26,
     images_used=25,
     targets=21,
@@ -43,7 +42,7 @@ def test_the_summary_round_trips_through_its_file(tmp_path: Path) -> None:
     assert doc["damwatch_localise"] == 1 and doc["params_file"] == "params.yaml"  # provenance at the top
     assert doc["unlocated"] == [{"image": "DJI_0999_W.JPG", "item": "image", "reason": "no GimbalYawDegree"}]
     assert load_summary(out) == RUN
-    bare = LocaliseSummary("e", "t.json", None, None, "none", 2, 2, 1, {"laser": 1})
+    bare = LocaliseSummary("e", "t.json", None, None, 2, 2, 1, {"laser": 1})
     assert "detect" not in bare.to_json() and "fence" not in bare.to_json()
     assert LocaliseSummary.from_json(bare.to_json()) == bare
 
@@ -61,7 +60,7 @@ def test_the_lines_a_person_reads() -> None:
         "no laser range (LRFTargetDistance) in 1 images: only their detections are located "
         "(see localise.json)",
     ]
-    none = LocaliseSummary("e", "t.json", None, None, "none", 0, 0, 0, {})
+    none = LocaliseSummary("e", "t.json", None, None, 0, 0, 0, {})
     assert none.summary_lines() == ["0 targets (none) from 0 images"] and none.warnings() == []
 
 

@@ -67,8 +67,6 @@ class LocaliseSummary:
     transform, surface, labels
         The fitted transform's file, the surface model's (``None``: none, then only
         near-nadir detections are located) and the label files' folder (``None``: none).
-    detections_from
-        ``detector`` (it ran), ``labels`` (label files given) or ``none`` (laser shots only).
     images, images_used
         Images listed, and those whose pose was known.
     targets, by_method
@@ -95,7 +93,6 @@ class LocaliseSummary:
     transform: str
     surface: str | None
     labels: str | None
-    detections_from: Literal["detector", "labels", "none"]
     images: int
     images_used: int
     targets: int
@@ -127,9 +124,6 @@ class LocaliseSummary:
         return cls(
             labels=labels,
             detect=detect,
-            detections_from="detector"
-            if detect is not None
-            else ("labels" if labels is not None else "none"),
             images=images,
             images_used=located.images_used,
             targets=len(located.targets),
@@ -139,13 +133,25 @@ class LocaliseSummary:
             **fields,
         )
 
+    @property
+    def detections_from(self) -> Literal["detector", "labels", "none"]:
+        """``detector`` (it ran), ``labels`` (label files given) or ``none`` (laser shots only)."""
+        return "detector" if self.detect is not None else ("labels" if self.labels is not None else "none")
+
     def to_json(self) -> dict[str, Any]:
-        """``localise.json``: these fields (``unlocated`` as objects), the provenance's keys
-        at the top level, ``detect`` and ``fence`` only where they ran."""
+        """``localise.json``: these fields (``unlocated`` as objects) and where the detections
+        came from, the provenance's keys at the top level, ``detect`` and ``fence`` only where
+        they ran."""
         doc = asdict(self)
         provenance = doc.pop("provenance")
         ran = {k: v for k in ("detect", "fence") if (v := doc.pop(k)) is not None}
-        return {"damwatch_localise": FORMAT, **doc, **provenance, **ran}
+        return {
+            "damwatch_localise": FORMAT,
+            **doc,
+            "detections_from": self.detections_from,
+            **provenance,
+            **ran,
+        }
 
     @classmethod
     def from_json(cls, doc: Mapping[str, Any]) -> LocaliseSummary:
@@ -163,7 +169,6 @@ class LocaliseSummary:
             transform=str(doc["transform"]),
             surface=doc.get("surface"),
             labels=doc.get("labels"),
-            detections_from=doc["detections_from"],
             images=int(doc["images"]),
             images_used=int(doc["images_used"]),
             targets=int(doc["targets"]),

@@ -36,8 +36,6 @@ class ThermalSummary:
         The fitted transform's file and the surface model's.
     images, images_used
         Thermal images listed, and those read and posed.
-    status
-        ``complete``, or ``partial`` where fewer than half of the images could be read.
     anomalies, by_status
         Anomalies fused, and how many of each status (``alarm``, ``unconfirmed``, …).
     regions
@@ -68,7 +66,6 @@ class ThermalSummary:
     surface: str
     images: int
     images_used: int
-    status: Literal["complete", "partial"]
     anomalies: int
     by_status: Mapping[str, int]
     regions: int
@@ -103,14 +100,12 @@ class ThermalSummary:
         for a in fused.anomalies:
             by_status[a.status] = by_status.get(a.status, 0) + 1
         seconds = [float(r["seconds"]) for r in fused.per_image]
-        partial = bool(docs) and len(docs) - len(unreadable) < len(docs) / 2
         return cls(
             epoch=epoch,
             transform=transform,
             surface=surface,
             images=len(docs),
             images_used=sum("figures" in d for d in docs),
-            status="partial" if partial else "complete",
             anomalies=len(fused.anomalies),
             by_status=dict(sorted(by_status.items())),
             regions=len(fused.regions),
@@ -123,11 +118,18 @@ class ThermalSummary:
             **run,
         )
 
+    @property
+    def status(self) -> Literal["complete", "partial"]:
+        """``complete``, or ``partial`` where fewer than half of the images could be read."""
+        return (
+            "partial" if self.images and self.images - len(self.unreadable) < self.images / 2 else "complete"
+        )
+
     def to_json(self) -> dict[str, Any]:
-        """``thermal.json``: these fields, the provenance's keys at the top level."""
+        """``thermal.json``: these fields and the status, the provenance's keys at the top level."""
         doc = asdict(self)
         provenance = doc.pop("provenance")
-        return {"damwatch_thermal": FORMAT, **doc, **provenance}
+        return {"damwatch_thermal": FORMAT, **doc, "status": self.status, **provenance}
 
     @classmethod
     def from_json(cls, doc: Mapping[str, Any]) -> ThermalSummary:
@@ -146,7 +148,6 @@ class ThermalSummary:
             surface=str(doc["surface"]),
             images=int(doc["images"]),
             images_used=int(doc["images_used"]),
-            status=doc["status"],
             anomalies=int(doc["anomalies"]),
             by_status={str(k): int(v) for k, v in doc["by_status"].items()},
             regions=int(doc["regions"]),
