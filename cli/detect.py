@@ -227,10 +227,11 @@ def detect_predict(
             min_score=p.min_score,
         )
     seconds = time.perf_counter() - t0
-    rows = save_detections(outputs, done.detections, done.sizes, path)
+    model = model_hash(path)
+    rows = save_detections(outputs, done.detections, done.sizes, path, model)
     summary = DetectSummary.of_pass(
         images=len(done.detections), skipped=done.skipped, seconds=seconds, weights=str(path),
-        model=model_hash(path), detections=len(rows), labels=str(outputs.labels),
+        model=model, detections=len(rows), labels=str(outputs.labels),
         settings=p.model_dump(mode="json"), provenance=params.provenance(),
     )  # fmt: skip
     save_summary(outputs, summary)

@@ -114,10 +114,11 @@ def detect_flow(
     dets = {n: torch.tensor(r["detections"], dtype=torch.float64).reshape(-1, 6) for n, r in done.items()}
     sizes = {n: (int(r["width"]), int(r["height"])) for n, r in done.items()}
     save_labels(outputs, dets, sizes)
-    rows = save_detections(outputs, dets, sizes, path)
+    model = model_hash(path)
+    rows = save_detections(outputs, dets, sizes, path, model)
     summary = DetectSummary.of_pass(
         images=len(dets), skipped={r["image"]: r["error"] for r in gathered.results if "error" in r},
-        seconds=seconds, weights=str(path), model=model_hash(path), detections=len(rows),
+        seconds=seconds, weights=str(path), model=model, detections=len(rows),
         labels=str(outputs.labels), settings=p.detect.predict.model_dump(mode="json"), epoch=epoch,
         task_runner=dask or "threads", cached=gathered.cached, too_coarse=coarse,
         on_gcp_boards=None if boards is None else detections_on_boards(dets, read_board_sightings(boards)),

@@ -14,7 +14,7 @@ from damwatch.atomic import atomic_file, write_json_atomic
 from damwatch.dataset import DetectOutputs, label_path, load_json_as
 from damwatch.detect.output import clear_labels, detections_frame, write_yolo_predictions
 from damwatch.detect.summary import DetectSummary
-from damwatch.detect.weights import model_hash, read_sidecar
+from damwatch.detect.weights import read_sidecar
 
 __all__ = ["load_summary", "save_detections", "save_labels", "save_summary"]
 
@@ -41,13 +41,14 @@ def save_detections(
     detections: Mapping[str, Tensor],
     sizes: Mapping[str, tuple[int, int]],
     weights: Path,
+    model: str,
 ) -> pd.DataFrame:
     """Write ``detections.parquet`` (atomically) and return its rows
-    (:func:`damwatch.detect.output.detections_frame`, stamped with the weights' hash and
-    class names)."""
+    (:func:`damwatch.detect.output.detections_frame`, stamped with ``model``, the weights'
+    hash, and the class names of their sidecar)."""
     side = read_sidecar(weights)
     names = {int(k): str(v) for k, v in (side.get("names") or {"0": "person"}).items()}
-    rows = detections_frame(detections, sizes, names, model_hash(weights))
+    rows = detections_frame(detections, sizes, names, model)
     out.path.mkdir(parents=True, exist_ok=True)
     with atomic_file(out.detections) as fh:
         rows.to_parquet(fh, index=False)
